@@ -1,0 +1,1 @@
+"""Bridge subsystem: FE beam models and the bridge solver."""

@@ -1,0 +1,150 @@
+"""The bridge subsystem solver: what the interaction solver needs from the bridge, and nothing more.
+
+Lifecycle (one name per call, the same in one process and across processes):
+
+    initialize()            bridge at rest, measured from its dead-load equilibrium
+    predict(step)           free response at t_{n+1} = step dt with lam unknown (method.md §4):
+                            returns d^B = W^B^T u_free and F^B = W^B^T Khat^-1 W^B
+    advance(lam)            back-substitution u = u_free - Khat^-1 W^B lam, Newmark update
+    monitors()              displacement and acceleration at the monitor positions
+
+Contacts move: their positions at step n are ``x0 + speed * n * dt``. The bridge receives -lam.
+Moving constant forces (vehicles without DOFs) are external loads -P N(x) on the bridge.
+F^B uses the flexibility Khat^-1 restricted to the track DOFs, computed once (method.md §4:
+"a precomputed flexibility on the track DOFs"); nothing is refactorized in the time loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from railvbi.integrator import IntegratorParams, LinearIntegrator, State
+
+from .beam import BeamModel
+
+
+class BridgeSolver:
+    """Bridge participant of the partitioned scheme.
+
+    Parameters
+    ----------
+    model : the assembled beam
+    params : integrator coefficients (dt [s] and scheme)
+    contact_x0 : initial positions [m] of every constrained contact of the train, global order
+    speed : train speed [m/s]
+    load_x0, load_P : initial positions [m] and magnitudes [N, downward] of moving forces
+    monitor_x : monitor positions along the bridge [m]
+    """
+
+    def __init__(
+        self,
+        model: BeamModel,
+        params: IntegratorParams,
+        contact_x0,
+        speed: float,
+        load_x0=(),
+        load_P=(),
+        monitor_x=(),
+    ):
+        self.model = model
+        self.params = params
+        self.integrator = LinearIntegrator(model.M, model.C, model.K, params)
+        self.contact_x0 = np.asarray(contact_x0, dtype=float)
+        self.speed = float(speed)
+        self.load_x0 = np.asarray(load_x0, dtype=float)
+        self.load_P = np.asarray(load_P, dtype=float)
+        self._mon_dofs, self._mon_vals = model.interpolation(np.asarray(monitor_x, dtype=float))
+        # Khat^-1 on the track DOFs (for the beam: every free DOF), once per run.
+        self.G = self.integrator.solve(np.eye(model.n_dof))
+        self.state: State | None = None
+        self._pending: tuple | None = None
+
+    @property
+    def n_contacts(self) -> int:
+        """Number of constrained contacts (columns of W^B)."""
+        return self.contact_x0.size
+
+    def time(self, step: int) -> float:
+        """Time of ``step`` [s]."""
+        return step * self.params.dt
+
+    def contact_positions(self, step: int) -> np.ndarray:
+        """Positions of the constrained contacts at ``step`` [m]."""
+        return self.contact_x0 + self.speed * self.time(step)
+
+    def load_vector(self, step: int) -> np.ndarray:
+        """External load F(t) on the bridge at ``step`` from moving constant forces [N]."""
+        F = np.zeros(self.model.n_dof)
+        if self.load_P.size:
+            dofs, vals = self.model.interpolation(self.load_x0 + self.speed * self.time(step))
+            np.add.at(F, dofs, -vals * self.load_P[:, None])
+        return F
+
+    def contact_rows(self, step: int) -> tuple[np.ndarray, np.ndarray]:
+        """W^B at ``step`` as per-contact (dofs, values), each (n_contacts, 4)."""
+        return self.model.interpolation(self.contact_positions(step))
+
+    def contact_matrix(self, step: int):
+        """W^B at ``step`` as a sparse (n_dof, n_contacts) matrix."""
+        return self.model.interpolation_matrix(self.contact_positions(step))
+
+    def initialize(self) -> None:
+        """Set the bridge at rest (displacements from the dead-load equilibrium).
+
+        Notes
+        -----
+        Must be called once before the first ``predict``.
+        """
+        n = self.model.n_dof
+        self.state = State(np.zeros(n), np.zeros(n), np.zeros(n))
+        self._F_prev = self.load_vector(0)
+
+    def increment_rhs(self, step: int) -> np.ndarray:
+        """R of ``Khat du = R - W^B lam`` for the step to ``step``; stores the new load."""
+        F_next = self.load_vector(step)
+        rhs = self.integrator.increment_rhs(self.state, F_next, self._F_prev)
+        self._F_next = F_next
+        return rhs
+
+    def predict(self, step: int) -> tuple[np.ndarray, np.ndarray]:
+        """Free interface displacement d^B (n_c,) [m] and flexibility F^B (n_c, n_c) [m/N].
+
+        Notes
+        -----
+        Previous calls: ``initialize`` and, for every earlier step, ``advance``.
+        """
+        du_free = self.integrator.solve(self.increment_rhs(step))
+        dofs, vals = self.contact_rows(step)
+        d = (vals * (self.state.u + du_free)[dofs]).sum(axis=1)
+        Gc = self.G[dofs[:, :, None, None], dofs[None, None, :, :]]
+        F = np.einsum("ia,iajb,jb->ij", vals, Gc, vals)
+        self._pending = (du_free, dofs, vals)
+        return d, F
+
+    def advance(self, lam: np.ndarray) -> None:
+        """Back-substitute the contact forces ``lam`` [N] (force on the vehicles, +z) and update.
+
+        Notes
+        -----
+        Previous call: ``predict`` for this step.
+        """
+        du_free, dofs, vals = self._pending
+        self.commit(du_free - self.integrator.solve(self.contact_load(dofs, vals, lam)))
+
+    def contact_load(self, dofs, vals, lam) -> np.ndarray:
+        """W^B lam as a DOF vector [N] from the contact rows."""
+        f = np.zeros(self.model.n_dof)
+        np.add.at(f, dofs, vals * np.asarray(lam)[:, None])
+        return f
+
+    def commit(self, du: np.ndarray) -> None:
+        """Accept the increment du = u_{n+1} - u_n [m] (also used by the baseline solvers)."""
+        self.state = self.integrator.update(self.state, du)
+        self._F_prev = self._F_next
+        self._pending = None
+
+    def monitors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Vertical displacement [m] and acceleration [m/s^2] at the monitor positions."""
+        u = (self._mon_vals * self.state.u[self._mon_dofs]).sum(axis=1)
+        a = (self._mon_vals * self.state.a[self._mon_dofs]).sum(axis=1)
+        return u, a

@@ -1,0 +1,1 @@
+"""Interface: the localized Lagrange multipliers interaction solver and the baselines."""

@@ -1,0 +1,161 @@
+"""Baseline interaction solvers on the same subsystems and integrator as the partitioned scheme.
+
+``coupled``  One global system per step (method.md §4, "coupled"). The contact constraints of each
+             vehicle, W_D^T u_D = W^B^T u^B + r, are substituted into the equations of motion:
+             u_D = A u^B + b with A = W_D^-T W^B^T (time-varying) and b = W_D^-T r, where D are
+             the vehicle DOFs the contacts act on (wheelsets). The unknowns are the bridge DOFs
+             and the remaining vehicle DOFs; the global effective stiffness
+             T^T blockdiag(Khat) T is assembled and factorized (sparse LU) every step.
+             Contact forces follow from the D rows: W_D lam = (Khat du - R)_D.
+``iterative`` Staggered Dirichlet-Neumann iteration (loosely coupled, Xia type): guess the contact
+             forces, solve the bridge under them, impose the rail displacement on the wheels,
+             solve the vehicles for the contact forces that hold them there, relax (Aitken) and
+             repeat until the change of the forces is below a relative tolerance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .coordinator import Simulation
+
+
+class ConvergenceError(RuntimeError):
+    """The iterative solver did not converge within its iteration limit."""
+
+
+class CoupledSolver:
+    """The coupled (monolithic, time-varying matrices) baseline. See module docstring."""
+
+    def __init__(self, sim: Simulation):
+        self.sim = sim
+        self.parts = []  # per constrained vehicle: (solver, slice, D, R, WD^-T, Khat blocks)
+        for v, s in zip(sim.vehicles, sim.slices, strict=True):
+            if v is None:
+                continue
+            W = v.model.W
+            D = np.flatnonzero(np.any(W != 0.0, axis=1))
+            R = np.setdiff1d(np.arange(v.model.n_dof), D)
+            WD = W[D]
+            if WD.shape[0] != WD.shape[1] or np.any(W[R] != 0.0):
+                raise ValueError("coupled solver needs contacts acting on exactly n_c vehicle DOFs")
+            Kh = v.integrator.Khat.toarray()
+            self.parts.append(
+                (v, s, D, R, np.linalg.inv(WD).T, np.linalg.inv(WD),
+                 Kh[np.ix_(D, D)], Kh[np.ix_(R, D)], Kh[np.ix_(R, R)], Kh)
+            )  # fmt: skip
+        self.n_factorizations = 0
+
+    def step(self, step: int) -> int:
+        """Assemble, factorize and solve the global system for ``step``."""
+        sim = self.sim
+        bridge = sim.bridge
+        nB = bridge.model.n_dof
+        r = sim.r_table[step]
+        WB = bridge.contact_matrix(step)  # (nB, n_c) sparse
+        FB = bridge.increment_rhs(step)
+        Kb = bridge.integrator.Khat
+        blocks_diag = [Kb]
+        rhs_B = FB.copy()
+        rhs_R = []
+        coupling_rows = []  # (R-block, bridge) blocks
+        extra_B = sp.csr_matrix((nB, nB))
+        cache = []
+        for v, s, D, R, WDiT, _, KDD, KRD, KRR, _ in self.parts:
+            Fh = v.increment_rhs(step)
+            A = sp.csr_matrix(WDiT @ WB[:, s].T.toarray())  # (|D|, nB)
+            # in increments: du_D = A du_B + b with b = A u_B + WD^-T (r - W^T u_s) - u_D
+            b = A @ bridge.state.u + WDiT @ (r[s] - v.rail_offset) - v.state.u[D]
+            extra_B = extra_B + A.T @ sp.csr_matrix(KDD) @ A
+            rhs_B += A.T @ (Fh[D] - KDD @ b)
+            coupling_rows.append(sp.csr_matrix(KRD) @ A)
+            blocks_diag.append(sp.csr_matrix(KRR))
+            rhs_R.append(Fh[R] - KRD @ b)
+            cache.append((Fh, A, b))
+        n_blocks = len(blocks_diag)
+        grid = [[None] * n_blocks for _ in range(n_blocks)]
+        grid[0][0] = Kb + extra_B
+        for i, cr in enumerate(coupling_rows, start=1):
+            grid[i][0] = cr
+            grid[0][i] = cr.T
+            grid[i][i] = blocks_diag[i]
+        Kg = sp.bmat(grid, format="csc")
+        rhs = np.concatenate([rhs_B, *rhs_R]) if rhs_R else rhs_B
+        lu = spla.splu(Kg)
+        q = lu.solve(rhs)
+        q = q + lu.solve(rhs - Kg @ q)  # one step of iterative refinement
+        self.n_factorizations += 1
+        duB = q[:nB]
+        lam = np.zeros(sim.n_c)
+        offset = nB
+        for (v, s, D, R, _, WDi, *_rest, Kh), (Fh, A, b) in zip(self.parts, cache, strict=True):
+            u = np.empty(v.model.n_dof)
+            u[R] = q[offset : offset + R.size]
+            offset += R.size
+            u[D] = A @ duB + b
+            lam[s] = WDi @ (Kh @ u - Fh)[D]
+            v.commit(u)
+        bridge.commit(duB)
+        sim.lam = lam
+        return 0
+
+
+class IterativeSolver:
+    """Staggered (Xia-type) iteration with Aitken relaxation. See module docstring.
+
+    Parameters
+    ----------
+    sim : the participants
+    tol : relative tolerance on the change of the contact forces, max norm [-]
+    max_iter : iteration limit per step
+    """
+
+    def __init__(self, sim: Simulation, tol: float = 1e-8, max_iter: int = 200):
+        self.sim = sim
+        self.tol = float(tol)
+        self.max_iter = int(max_iter)
+        self._FV_cho = sla.cho_factor(sim.FV) if sim.n_c else None
+        self.iterations: list[int] = []
+
+    def step(self, step: int) -> int:
+        """Iterate one step to convergence; returns the number of iterations."""
+        sim = self.sim
+        bridge = sim.bridge
+        r = sim.r_table[step]
+        dV = sim.gather_vehicles(step)
+        duB_free = bridge.integrator.solve(bridge.increment_rhs(step))
+        dofs, vals = bridge.contact_rows(step)
+
+        def bridge_under(lam):  # increment of the bridge under the contact forces lam
+            return duB_free - bridge.integrator.solve(bridge.contact_load(dofs, vals, lam))
+
+        lam = sim.lam.copy()
+        omega, res_prev = 1.0, None
+        n_iter = 0
+        for n_iter in range(1, self.max_iter + 1):  # noqa: B007 - n_iter is reported after the loop
+            uB = bridge.state.u + bridge_under(lam)
+            uc = (vals * uB[dofs]).sum(axis=1) + r  # rail displacement imposed on the wheels
+            lam_t = sla.cho_solve(self._FV_cho, uc - dV) if sim.n_c else lam
+            res = lam_t - lam
+            if np.max(np.abs(res), initial=0.0) <= self.tol * max(np.max(np.abs(lam_t)), 1.0):
+                lam = lam_t
+                break
+            if res_prev is not None:
+                dres = res - res_prev
+                denom = float(dres @ dres)
+                if denom > 0.0:
+                    omega = -omega * float(res_prev @ dres) / denom
+            lam = lam + omega * res
+            res_prev = res
+        else:
+            raise ConvergenceError(
+                f"iterative solver: no convergence at step {step} after {self.max_iter} iterations"
+            )
+        sim.scatter_vehicles(lam)
+        bridge.commit(bridge_under(lam))
+        sim.lam = lam
+        self.iterations.append(n_iter)
+        return n_iter

@@ -1,0 +1,128 @@
+"""The in-process coordinator: every participant of a run in one process, one step at a time.
+
+Per step n -> n+1 of the partitioned scheme (method.md §4):
+
+    1. gather   each vehicle: d^V (F^V is constant, sent once); the bridge: d^B, F^B
+    2. solve    the interface system for lam (``llm.solve_interface``)
+    3. scatter  each participant back-substitutes its own slice of lam
+
+The baselines ``coupled`` and ``iterative`` use the same participants and the same integrator,
+so the three solvers can be compared number for number.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from railvbi.bridge.beam import BeamModel
+from railvbi.bridge.solver import BridgeSolver
+from railvbi.vehicle.solver import VehicleSolver
+
+from railvbi.integrator import IntegratorParams
+from railvbi.train import Train
+
+from .llm import assemble_vehicle_flexibility, solve_interface
+
+
+@dataclass
+class StepInfo:
+    """Diagnostics of one run: iterations per step for the iterative solver."""
+
+    iterations: list[int] = field(default_factory=list)
+
+
+class Simulation:
+    """All participants of one run in one process.
+
+    Parameters
+    ----------
+    train : the vehicles and their start positions
+    bridge_model : the assembled bridge
+    params : integrator coefficients
+    speed : train speed [m/s]
+    profile : rail irregularity r(x) [m], a callable of an array of positions [m]
+    monitor_x : monitor positions along the bridge [m]
+    n_steps : number of steps to run (the irregularity at the contacts is tabulated for them)
+    """
+
+    def __init__(
+        self,
+        train: Train,
+        bridge_model: BeamModel,
+        params: IntegratorParams,
+        speed: float,
+        profile: Callable[[np.ndarray], np.ndarray],
+        monitor_x,
+        n_steps: int,
+    ):
+        self.train = train
+        self.params = params
+        self.speed = float(speed)
+        self.n_steps = int(n_steps)
+        self.slices = train.slices
+        self.n_c = train.n_constraints
+        self.vehicles = [
+            VehicleSolver(v.model, params) if v.model.is_constrained else None for v in train.vehicles
+        ]
+        self.bridge = BridgeSolver(
+            bridge_model, params, train.contact_x0, speed, train.load_x0, train.load_forces, monitor_x
+        )
+        self.FV = assemble_vehicle_flexibility(
+            [v.flexibility for v in self.vehicles if v is not None],
+            [s for v, s in zip(self.vehicles, self.slices, strict=True) if v is not None],
+            self.n_c,
+        )
+        self.r_table = rail_at_contacts(profile, train.contact_x0, speed, params.dt, n_steps)
+        self.lam = np.zeros(self.n_c)
+
+    def initialize(self) -> np.ndarray:
+        """Static equilibrium of every vehicle on the rail under its wheels; the bridge at rest.
+
+        Returns the static contact forces [N] (global order).
+        """
+        r0 = self.r_table[0]
+        lam = np.zeros(self.n_c)
+        for v, s in zip(self.vehicles, self.slices, strict=True):
+            if v is not None:
+                lam[s] = v.initialize(r0[s])
+        self.bridge.initialize()
+        self.lam = lam
+        return lam
+
+    def gather_vehicles(self, step: int) -> np.ndarray:
+        """Free interface displacements d^V of every vehicle (global order) [m]."""
+        dV = np.zeros(self.n_c)
+        for v, s in zip(self.vehicles, self.slices, strict=True):
+            if v is not None:
+                dV[s] = v.predict(step)
+        return dV
+
+    def scatter_vehicles(self, lam: np.ndarray) -> None:
+        """Each vehicle back-substitutes its own contact forces."""
+        for v, s in zip(self.vehicles, self.slices, strict=True):
+            if v is not None:
+                v.advance(lam[s])
+
+    def step_llm(self, step: int) -> int:
+        """One step of the localized Lagrange multipliers scheme (method.md §4)."""
+        dV = self.gather_vehicles(step)
+        dB, FB = self.bridge.predict(step)
+        lam, _ = solve_interface(self.FV, dV, FB, dB, self.r_table[step])
+        self.scatter_vehicles(lam)
+        self.bridge.advance(lam)
+        self.lam = lam
+        return 0
+
+
+def rail_at_contacts(profile, contact_x0, speed: float, dt: float, n_steps: int) -> np.ndarray:
+    """r at every contact for steps 0..n_steps, shape (n_steps + 1, n_c) [m], tabulated once."""
+    contact_x0 = np.asarray(contact_x0, dtype=float)
+    t = np.arange(n_steps + 1) * dt
+    table = np.empty((n_steps + 1, contact_x0.size))
+    chunk = 512
+    for i in range(0, n_steps + 1, chunk):
+        x = contact_x0[None, :] + speed * t[i : i + chunk, None]
+        table[i : i + chunk] = np.asarray(profile(x.ravel()), dtype=float).reshape(x.shape)
+    return table

@@ -1,0 +1,35 @@
+"""The localized Lagrange multipliers interaction solver (method.md §2 and §4).
+
+Given, for one step, each vehicle's free interface displacement d^V and constant flexibility F^V,
+the bridge's free interface displacement d^B and flexibility F^B, and the rail irregularity r at
+the contacts, the multipliers lam := lam^V = -lam^B and the auxiliary-point displacements u^f are
+
+    (F^V + F^B) lam = d^B + r - d^V          (one small SPD system, n_c x n_c)
+    u^f = d^V + F^V lam
+
+F^V is block diagonal over the vehicles. The system is exact for linear subsystems: no iteration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+
+def assemble_vehicle_flexibility(blocks, slices, n_c: int) -> np.ndarray:
+    """Block-diagonal F^V (n_c, n_c) [m/N] from per-vehicle blocks placed at ``slices``."""
+    FV = np.zeros((n_c, n_c))
+    for Fk, s in zip(blocks, slices, strict=True):
+        FV[s, s] = Fk
+    return FV
+
+
+def solve_interface(
+    FV: np.ndarray, dV: np.ndarray, FB: np.ndarray, dB: np.ndarray, r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Contact forces lam [N] (on the vehicles, +z) and auxiliary displacements u^f [m]."""
+    if dV.size == 0:
+        return np.zeros(0), np.zeros(0)
+    lam = sla.solve(FV + FB, dB + r - dV, assume_a="pos")
+    uf = dV + FV @ lam
+    return lam, uf

@@ -1,0 +1,99 @@
+"""The vehicle subsystem solver: what the interaction solver needs from one vehicle.
+
+Lifecycle (the same in one process and across processes):
+
+    initialize(r0)          static equilibrium on the rail profile r0 under the contacts:
+                            [K -W; W^T 0][u; lam] = [F_g; r0]            (method.md §4)
+    predict(step)           free response with lam unknown: d^V = W^T u_free; F^V = W^T Khat^-1 W
+                            is constant (flexibility), computed once
+    advance(lam)            u = u_free + Khat^-1 W lam, Newmark update
+                            (both in increments, see railvbi.integrator)
+
+The state is integrated as the deviation du from the static equilibrium u_s on a smooth, rigid
+rail at zero height (K u_s = F_g + W lam_s, W^T u_s = 0): M da + C dv + K du = W (lam - lam_s).
+This is the same linear system, but the large static spring compressions (centimetres) never
+enter the time loop, so the Newmark accelerations a0 (u_{n+1} - u_n) + ... are not polluted by
+round-off of u_s. The multipliers stay the total contact forces lam (static load included).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from railvbi.integrator import IntegratorParams, LinearIntegrator, State
+
+from .models import VehicleModel
+
+
+def static_equilibrium(model: VehicleModel, r0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Static state u [m, rad] and contact forces lam [N] with the contacts on profile ``r0`` [m]."""
+    n, nc = model.n_dof, model.n_contacts
+    A = np.block([[model.K, -model.W], [model.W.T, np.zeros((nc, nc))]])
+    x = sla.solve(A, np.concatenate([model.F, np.asarray(r0, dtype=float)]))
+    return x[:n], x[n:]
+
+
+class VehicleSolver:
+    """Vehicle participant of the partitioned scheme (a vehicle with DOFs: not a moving force)."""
+
+    def __init__(self, model: VehicleModel, params: IntegratorParams):
+        if not model.is_constrained:
+            raise ValueError("a moving force has no DOFs and no vehicle solver")
+        self.model = model
+        self.params = params
+        self.integrator = LinearIntegrator(model.M, model.C, model.K, params)
+        self.G = self.integrator.solve(model.W)  # Khat^-1 W, constant
+        self.flexibility = model.W.T @ self.G  # F^V, constant (method.md §4)
+        self.u_static, self.lam_static = static_equilibrium(model, np.zeros(model.n_contacts))
+        self.rail_offset = model.W.T @ self.u_static  # W^T u_s: zero up to round-off
+        self.load = -model.W @ self.lam_static  # F_g - K u_s, exactly balanced by W lam_s
+        self.state: State | None = None  # deviation from u_s
+        self._du_free: np.ndarray | None = None
+
+    def initialize(self, r0: np.ndarray) -> np.ndarray:
+        """Static equilibrium on ``r0`` [m]; returns the static contact forces [N].
+
+        Notes
+        -----
+        Must be called once before the first ``predict``.
+        """
+        m = self.model
+        n, nc = m.n_dof, m.n_contacts
+        A = np.block([[m.K, -m.W], [m.W.T, np.zeros((nc, nc))]])
+        x = sla.solve(A, np.concatenate([np.zeros(n), np.asarray(r0, float) - self.rail_offset]))
+        self.state = State(x[:n], np.zeros(n), np.zeros(n))
+        return self.lam_static + x[n:]
+
+    @property
+    def u(self) -> np.ndarray:
+        """Total displacements u = u_s + du [m, rad]."""
+        return self.u_static + self.state.u
+
+    def increment_rhs(self, step: int) -> np.ndarray:
+        """R of ``Khat du = R + W lam`` in deviation coordinates (the load -W lam_s is constant)."""
+        return self.integrator.increment_rhs(self.state, self.load, self.load)
+
+    def predict(self, step: int) -> np.ndarray:
+        """Free interface displacement d^V [m] at ``step``; the flexibility is ``flexibility``.
+
+        Notes
+        -----
+        Previous calls: ``initialize`` and ``advance`` for every earlier step.
+        """
+        self._du_free = self.integrator.solve(self.increment_rhs(step))
+        return self.rail_offset + self.model.W.T @ (self.state.u + self._du_free)
+
+    def advance(self, lam: np.ndarray) -> None:
+        """Back-substitute this vehicle's contact forces ``lam`` [N] and update the state.
+
+        Notes
+        -----
+        Previous call: ``predict`` for this step.
+        """
+        self.commit(self._du_free + self.G @ np.asarray(lam))
+
+    def commit(self, du: np.ndarray) -> None:
+        """Accept the increment du = u_{n+1} - u_n of this step (also used by the baselines)."""
+        self.state = self.integrator.update(self.state, du)
+        self._du_free = None

@@ -1,0 +1,152 @@
+"""The ``railvbi`` command: run, modes, plot.
+
+Exit status: 0 success, 1 a run that failed (e.g. no convergence), 2 bad input or usage,
+130 interrupted. Errors are one line on stderr; never a traceback for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from railvbi import __version__
+from railvbi.scenario import SOLVERS, ScenarioError, load_scenario
+
+
+class InputError(Exception):
+    """Bad input detected by the CLI itself (exit status 2)."""
+
+
+class Progress:
+    """A progress bar on stderr when it is a terminal; silent otherwise."""
+
+    def __init__(self, label: str, stream=None):
+        self.stream = stream or sys.stderr
+        self.enabled = self.stream.isatty()
+        self.label = label
+        self._last = -1.0
+        self._t0 = time.perf_counter()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        frac = done / total
+        now = time.perf_counter()
+        if done != total and now - self._last < 0.1:
+            return
+        self._last = now
+        width = 30
+        bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
+        elapsed = now - self._t0
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        self.stream.write(f"\r{self.label} [{bar}] {frac:6.1%} step {done}/{total} "
+                          f"eta {eta:5.1f}s")  # fmt: skip
+        if done == total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def cmd_run(args) -> int:
+    """railvbi run SCENARIO --out DIR [--solver S] [--set KEY=VALUE ...]."""
+    from railvbi.runner import run_scenario, write_results
+
+    sc = load_scenario(args.scenario, args.set or ())
+    solver = args.solver or sc.solver
+    result = run_scenario(sc, solver, Progress(f"{Path(args.scenario).name} ({solver})"))
+    write_results(args.out, result)
+    s = result.summary
+    if not sys.stderr.isatty():
+        return 0
+    sys.stderr.write(f"{s['steps']} steps in {s['wall_time_s']:.2f} s "
+                     f"({s['time_per_step_us']:.0f} us/step); results in {args.out}\n")  # fmt: skip
+    return 0
+
+
+def cmd_modes(args) -> int:
+    """railvbi modes SCENARIO [--json] [--count N]."""
+    from railvbi.modes import scenario_modes
+
+    sc = load_scenario(args.scenario, args.set or ())
+    report = scenario_modes(sc, args.count)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"bridge: {sc.bridge_length:g} m, spans {sc.bridge['spans']}")
+    for i, f in enumerate(report["bridge"]["frequencies_hz"], start=1):
+        print(f"  mode {i:2d}  {f:10.4f} Hz")
+    for v in report["vehicles"]:
+        print(f"vehicle{v['index']} ({v['kind']}), wheels held on a rigid rail:")
+        if not v["modes"]:
+            print("  no DOFs")
+        for m in v["modes"]:
+            print(f"  {m['frequency_hz']:10.4f} Hz  {m['dominant_dof']}")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    """railvbi plot DIR."""
+    from railvbi.plotting import plot_results
+
+    out = Path(args.dir)
+    if not (out / "histories.csv").is_file():
+        raise InputError(f"{out}: no histories.csv (run `railvbi run ... --out {out}` first)")
+    for path in plot_results(out):
+        print(path)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with all subcommands."""
+    p = argparse.ArgumentParser(prog="railvbi", description="Railway vehicle-bridge interaction "
+                                "with localized Lagrange multipliers.")  # fmt: skip
+    p.add_argument("--version", action="version", version=f"railvbi {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="run a scenario and write its output folder")
+    r.add_argument("scenario", help="scenario file (TOML)")
+    r.add_argument("--out", required=True, help="output folder")
+    r.add_argument("--solver", choices=SOLVERS, help="interaction solver (default: run.solver)")
+    r.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. --set run.speed=80 (repeatable)",
+    )
+    r.set_defaults(func=cmd_run)
+
+    m = sub.add_parser("modes", help="natural frequencies of the bridge and the vehicles")
+    m.add_argument("scenario")
+    m.add_argument("--json", action="store_true", help="print JSON")
+    m.add_argument("--count", type=int, default=6, help="bridge modes to list (default 6)")
+    m.add_argument("--set", action="append", metavar="KEY=VALUE")
+    m.set_defaults(func=cmd_modes)
+
+    pl = sub.add_parser("plot", help="PNG plots of a run's output folder")
+    pl.add_argument("dir")
+    pl.set_defaults(func=cmd_plot)
+    return p
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``railvbi`` console command."""
+    from railvbi.interface.baselines import ConvergenceError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ScenarioError, InputError) as exc:
+        print(f"railvbi: error: {exc}", file=sys.stderr)
+        return 2
+    except ConvergenceError as exc:
+        print(f"railvbi: run failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("railvbi: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,50 @@
+"""Natural frequencies: the bridge, and each vehicle with its wheels held on a rigid rail."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from railvbi.bridge.beam import natural_frequencies
+from railvbi.scenario import Scenario
+from railvbi.vehicle.models import VehicleModel
+
+
+def vehicle_modes(model: VehicleModel) -> list[dict]:
+    """Modes of ``model`` with every contact held (W^T u = 0), lowest first.
+
+    The constrained motions are u = Z q with Z an orthonormal null-space basis of W^T; then
+    Z^T K Z q = omega^2 Z^T M Z q. Each mode is labelled by the DOF with the largest share of
+    kinetic energy (m_i phi_i^2).
+    """
+    if not model.is_constrained:
+        return []
+    Z = sla.null_space(model.W.T)
+    if Z.shape[1] == 0:
+        return []
+    Kr, Mr = Z.T @ model.K @ Z, Z.T @ model.M @ Z
+    w2, Q = sla.eigh(Kr, Mr)
+    out = []
+    for lam, q in zip(w2, Q.T, strict=True):
+        phi = Z @ q
+        energy = np.diag(model.M) * phi**2
+        out.append(
+            {
+                "frequency_hz": float(np.sqrt(max(lam, 0.0)) / (2 * np.pi)),
+                "dominant_dof": model.dof_names[int(np.argmax(energy))],
+            }
+        )
+    return out
+
+
+def scenario_modes(sc: Scenario, count: int = 6) -> dict:
+    """Bridge frequencies (``count`` lowest) and vehicle modes of scenario ``sc``."""
+    beam = sc.build_bridge()
+    train = sc.build_train()
+    return {
+        "bridge": {"frequencies_hz": natural_frequencies(beam.M, beam.K, count).tolist()},
+        "vehicles": [
+            {"index": k, "kind": tv.model.kind, "modes": vehicle_modes(tv.model)}
+            for k, tv in enumerate(train.vehicles)
+        ],
+    }

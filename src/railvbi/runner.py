@@ -1,0 +1,182 @@
+"""Run a scenario in one process and write its output folder (histories.csv, summary.json).
+
+Results contract (README "Results"):
+
+- ``histories.csv``: column ``t`` [s]; ``bridge.uz@X`` [m] and ``bridge.az@X`` [m/s^2] for each monitor
+  (upward positive); ``vehicle<k>.<dof>.u`` / ``.a`` for each vehicle DOF; and
+  ``vehicle<k>.contact<j>.force`` [N], the total wheel-rail force, compression positive.
+  One row per step, starting with the initial state at t = 0.
+- ``summary.json``: ``steps``, ``dt``, ``solver``, ``wall_time_s``, ``max_abs`` (every column but t)
+  and run diagnostics.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from railvbi import __version__
+from railvbi.interface.baselines import CoupledSolver, IterativeSolver
+from railvbi.interface.coordinator import Simulation
+from railvbi.scenario import Scenario
+from railvbi.train import Train
+
+
+@dataclass
+class RunResult:
+    """Histories (one row per step, t = 0 first) and the summary of a finished run."""
+
+    columns: list[str]
+    data: np.ndarray
+    summary: dict
+    extra: dict = field(default_factory=dict)
+
+    def column(self, name: str) -> np.ndarray:
+        """One history column by name."""
+        return self.data[:, self.columns.index(name)]
+
+
+def history_columns(train: Train, monitors) -> list[str]:
+    """Column names of histories.csv for ``train`` and ``monitors`` (scenario order)."""
+    cols = ["t"]
+    for m in monitors:
+        cols += [f"bridge.uz@{m.label}", f"bridge.az@{m.label}"]
+    for k, v in enumerate(train.vehicles):
+        for dof in v.model.dof_names:
+            cols += [f"vehicle{k}.{dof}.u", f"vehicle{k}.{dof}.a"]
+        cols += [f"vehicle{k}.contact{j}.force" for j in range(v.model.n_contacts)]
+    return cols
+
+
+def history_row(sim: Simulation, step: int) -> np.ndarray:
+    """One row of histories for the current state of ``sim`` (order of ``history_columns``)."""
+    uz, az = sim.bridge.monitors()
+    parts = [np.array([step * sim.params.dt]), np.column_stack([uz, az]).ravel()]
+    for tv, v, s in zip(sim.train.vehicles, sim.vehicles, sim.slices, strict=True):
+        if v is None:
+            parts.append(tv.model.loads)
+        else:
+            parts.append(np.column_stack([v.u, v.state.a]).ravel())
+            parts.append(sim.lam[s])
+    return np.concatenate(parts)
+
+
+def make_stepper(sim: Simulation, solver: str, sc: Scenario):
+    """The per-step function of ``solver`` (llm, coupled or iterative) and its object."""
+    if solver == "llm":
+        return sim.step_llm, None
+    if solver == "coupled":
+        obj = CoupledSolver(sim)
+        return obj.step, obj
+    obj = IterativeSolver(sim, sc.run["tolerance"], sc.run["max_iterations"])
+    return obj.step, obj
+
+
+def run_scenario(
+    sc: Scenario,
+    solver: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunResult:
+    """Run ``sc`` in one process with ``solver`` (default: the scenario's ``run.solver``)."""
+    solver = solver or sc.solver
+    train = sc.build_train()
+    n_steps = sc.n_steps(train)
+    t_setup = time.perf_counter()
+    sim = Simulation(train, sc.build_bridge(), sc.integrator_params, sc.run["speed"],
+                     sc.build_profile(), [m.x for m in sc.monitors], n_steps)  # fmt: skip
+    sim.initialize()
+    stepper, obj = make_stepper(sim, solver, sc)
+    cols = history_columns(train, sc.monitors)
+    data = np.empty((n_steps + 1, len(cols)))
+    data[0] = history_row(sim, 0)
+    setup_s = time.perf_counter() - t_setup
+    t0 = time.perf_counter()
+    for step in range(1, n_steps + 1):
+        stepper(step)
+        data[step] = history_row(sim, step)
+        if progress is not None:
+            progress(step, n_steps)
+    wall = time.perf_counter() - t0
+    summary = make_summary(cols, data, sc, solver, n_steps, wall, setup_s)
+    if isinstance(obj, IterativeSolver):
+        it = np.array(obj.iterations)
+        summary["iterations"] = {"mean": float(it.mean()), "max": int(it.max()),
+                                 "min": int(it.min()), "total": int(it.sum())}  # fmt: skip
+    if isinstance(obj, CoupledSolver):
+        summary["factorizations"] = obj.n_factorizations
+    return RunResult(cols, data, summary, {"simulation": sim})
+
+
+def make_summary(cols, data, sc: Scenario, solver: str, n_steps: int, wall: float,
+                 setup_s: float) -> dict:  # fmt: skip
+    """summary.json content; ``max_abs`` maps every history column but t to max |value|."""
+    max_abs = {c: float(np.max(np.abs(data[:, i]))) for i, c in enumerate(cols) if c != "t"}
+    return {
+        "railvbi_version": __version__,
+        "scenario": sc.path,
+        "scenario_sha256": sc.digest(),
+        "solver": solver,
+        "integrator": sc.run["integrator"],
+        "steps": n_steps,
+        "dt": sc.run["dt"],
+        "duration_s": n_steps * sc.run["dt"],
+        "speed": sc.run["speed"],
+        "wall_time_s": wall,
+        "setup_time_s": setup_s,
+        "time_per_step_us": wall / n_steps * 1e6,
+        "max_abs": max_abs,
+    }
+
+
+def format_csv(columns, data) -> str:
+    """histories.csv text: header, then rows with 17 significant digits (exact round trip)."""
+    lines = [",".join(columns)]
+    fmt = ",".join(["%.17g"] * len(columns))
+    lines += [fmt % tuple(row) for row in data.tolist()]
+    return "\n".join(lines) + "\n"
+
+
+def write_results(out_dir, result: RunResult, extra_files: dict[str, Path] | None = None) -> None:
+    """Write histories.csv and summary.json into ``out_dir`` atomically.
+
+    Files are written into a temporary folder inside ``out_dir`` and moved into place only when
+    complete (summary.json last), so an interrupted write never leaves files that look finished.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=out))
+    try:
+        (tmp / "histories.csv").write_text(format_csv(result.columns, result.data))
+        (tmp / "summary.json").write_text(json.dumps(_jsonable(result.summary), indent=2) + "\n")
+        for name, src in (extra_files or {}).items():
+            shutil.copyfile(src, tmp / name)
+        for name in [*(extra_files or {}), "histories.csv", "summary.json"]:
+            os.replace(tmp / name, out / name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def read_histories(path) -> tuple[list[str], np.ndarray]:
+    """Read a histories.csv back: (columns, data)."""
+    path = Path(path)
+    with path.open() as fh:
+        header = fh.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return header, data

@@ -1,0 +1,466 @@
+"""Scenario files (TOML, SI units): loading, ``--set`` overrides, validation and model building.
+
+Every problem with a scenario raises :class:`ScenarioError`, whose message names the file, the
+dotted key and the problem in one line, e.g. ``run.toml: bridge.EI: must be > 0 (got -1.0)``.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from railvbi import track
+from railvbi.integrator import IntegratorParams, Scheme, make_params
+from railvbi.train import Train, TrainVehicle
+from railvbi.vehicle.models import (
+    CAR2D_PRESETS,
+    Car2dParams,
+    VehicleModel,
+    car2d,
+    moving_force,
+    sprung_mass,
+)
+
+SOLVERS = ("llm", "coupled", "iterative")
+SPECTRA = ("german-low", "german-high") + tuple(f"fra-{k}" for k in range(1, 7))
+
+
+class ScenarioError(ValueError):
+    """An invalid scenario: ``file: key: problem``."""
+
+    def __init__(self, file: str, key: str, problem: str):
+        self.file, self.key, self.problem = file, key, problem
+        super().__init__(f"{file}: {key}: {problem}" if key else f"{file}: {problem}")
+
+
+# ---------------------------------------------------------------------------------------------
+# A small declarative validator: each field is (type, required/default, check)
+
+_REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Field:
+    """One scenario key: its kind ('float', 'int', 'str', 'floats'), default and limits."""
+
+    kind: str
+    default: Any = _REQUIRED
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+    choices: tuple[str, ...] | None = None
+
+
+def _type_name(value) -> str:
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+            list: "an array", dict: "a table"}.get(type(value), type(value).__name__)  # fmt: skip
+
+
+def _check_number(value, f: Field, err) -> float:
+    if f.kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            err(f"must be an integer (got {_type_name(value)} {value!r})")
+    elif isinstance(value, bool) or not isinstance(value, int | float):
+        err(f"must be a number (got {_type_name(value)} {value!r})")
+    x = float(value)
+    if not math.isfinite(x):
+        err(f"must be finite (got {value!r})")
+    for bound, op, text in ((f.gt, float.__gt__, ">"), (f.ge, float.__ge__, ">="),
+                            (f.lt, float.__lt__, "<"), (f.le, float.__le__, "<=")):  # fmt: skip
+        if bound is not None and not op(x, float(bound)):
+            err(f"must be {text} {bound:g} (got {value!r})")
+    return int(value) if f.kind == "int" else x
+
+
+def _validate_table(table, spec: dict[str, Field], prefix: str, file: str) -> dict[str, Any]:
+    """Check ``table`` against ``spec``: unknown keys, missing keys, types and limits."""
+    if not isinstance(table, dict):
+        raise ScenarioError(file, prefix, f"must be a table (got {_type_name(table)})")
+    for key in table:
+        if key not in spec:
+            known = ", ".join(sorted(spec))
+            raise ScenarioError(file, f"{prefix}.{key}", f"unknown key (expected one of: {known})")
+    out = {}
+    for key, f in spec.items():
+        name = f"{prefix}.{key}"
+
+        def err(problem, name=name):
+            raise ScenarioError(file, name, problem)
+
+        if key not in table:
+            if f.default is _REQUIRED:
+                err("missing required key")
+            out[key] = f.default
+            continue
+        value = table[key]
+        if f.kind in ("float", "int"):
+            out[key] = _check_number(value, f, err)
+        elif f.kind == "str":
+            if not isinstance(value, str):
+                err(f"must be a string (got {_type_name(value)} {value!r})")
+            if f.choices and value not in f.choices:
+                err(f"must be one of {', '.join(f.choices)} (got {value!r})")
+            out[key] = value
+        elif f.kind == "floats":
+            if not isinstance(value, list) or not value:
+                err(f"must be a non-empty array of numbers (got {value!r})")
+            item = Field("float", gt=f.gt, ge=f.ge)
+            out[key] = [
+                _check_number(v, item, lambda p, i=i: err(f"item {i}: {p}")) for i, v in enumerate(value)
+            ]
+        else:  # pragma: no cover - programming error
+            raise AssertionError(f.kind)
+    return out
+
+
+RUN = {
+    "dt": Field("float", gt=0.0),
+    "speed": Field("float", gt=0.0),
+    "solver": Field("str", "llm", choices=SOLVERS),
+    "duration": Field("float", None, gt=0.0),
+    "integrator": Field("str", "generalized-alpha", choices=tuple(s.value for s in Scheme)),
+    "rho_inf": Field("float", 0.9, ge=0.0, le=1.0),
+    "tolerance": Field("float", 1e-8, gt=0.0, lt=1.0),
+    "max_iterations": Field("int", 200, ge=1),
+}
+BRIDGE = {
+    "kind": Field("str", "beam", choices=("beam",)),
+    "spans": Field("floats", gt=0.0),
+    "EI": Field("float", gt=0.0),
+    "mass": Field("float", gt=0.0),
+    "elements_per_span": Field("int", 20, ge=1, le=5000),
+    "damping_ratio": Field("float", 0.0, ge=0.0, lt=1.0),
+}
+_VEHICLE_COMMON = {
+    "kind": Field("str", choices=("moving_force", "sprung_mass", "car2d")),
+    "position": Field("float", 0.0),
+    "repeat": Field("int", 1, ge=1, le=1000),
+    "spacing": Field("float", None, gt=0.0),
+}
+VEHICLE = {
+    "moving_force": {"load": Field("float", gt=0.0)},
+    "sprung_mass": {
+        "mass": Field("float", gt=0.0),
+        "stiffness": Field("float", gt=0.0),
+        "damping": Field("float", 0.0, ge=0.0),
+        "wheel_mass": Field("float", 0.0, ge=0.0),
+    },
+    "car2d": {
+        "preset": Field("str", None, choices=tuple(CAR2D_PRESETS)),
+        **{
+            name: Field(
+                "float",
+                None,
+                ge=0.0 if "damping" in name else None,
+                gt=None if "damping" in name else 0.0,
+            )
+            for name in Car2dParams.__dataclass_fields__
+        },
+    },  # fmt: skip
+}
+IRREGULARITY = {
+    "none": {},
+    "sine": {
+        "amplitude": Field("float", ge=0.0),
+        "wavelength": Field("float", gt=0.0),
+        "phase": Field("float", 0.0),
+    },
+    "psd": {
+        "spectrum": Field("str", choices=SPECTRA),
+        "wavelength_min": Field("float", 1.0, gt=0.0),
+        "wavelength_max": Field("float", 80.0, gt=0.0),
+        "n_bands": Field("int", 2000, ge=1, le=100000),
+        "seed": Field("int", 0, ge=0),
+    },
+    "file": {"path": Field("str")},
+}
+OUTPUT = {"monitors": Field("floats", None)}
+TOP = ("run", "bridge", "vehicles", "irregularity", "output")
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Monitor:
+    """A monitor position [m] and its label as written in the scenario (``bridge.uz@<label>``)."""
+
+    x: float
+    label: str
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. ``raw`` is the effective TOML content after ``--set`` overrides."""
+
+    path: str
+    raw: dict
+    run: dict
+    bridge: dict
+    vehicles: tuple[dict, ...]
+    irregularity: dict
+    monitors: tuple[Monitor, ...]
+    base_dir: Path
+
+    @property
+    def solver(self) -> str:
+        """Interaction solver name."""
+        return self.run["solver"]
+
+    @property
+    def integrator_params(self) -> IntegratorParams:
+        """Integrator coefficients from ``run.integrator``, ``run.dt`` and ``run.rho_inf``."""
+        return make_params(Scheme(self.run["integrator"]), self.run["dt"], self.run["rho_inf"])
+
+    @property
+    def bridge_length(self) -> float:
+        """Total bridge length [m]."""
+        return float(sum(self.bridge["spans"]))
+
+    def digest(self) -> str:
+        """SHA-256 of the canonical JSON of the effective scenario (identifies a run's inputs)."""
+        text = json.dumps(self.raw, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def build_train(self) -> Train:
+        """The train: one :class:`TrainVehicle` per (expanded) vehicle entry."""
+        return Train(tuple(TrainVehicle(_build_vehicle(v), v["position"]) for v in self.vehicles))
+
+    def build_bridge(self):
+        """The assembled bridge model."""
+        from railvbi.bridge.beam import build_beam
+
+        b = self.bridge
+        return build_beam(b["spans"], b["EI"], b["mass"], b["elements_per_span"],
+                          b["damping_ratio"])  # fmt: skip
+
+    def n_steps(self, train: Train | None = None) -> int:
+        """Steps to run: ``run.duration`` or until the rearmost contact has left the bridge."""
+        dt, v = self.run["dt"], self.run["speed"]
+        if self.run["duration"] is not None:
+            T = self.run["duration"]
+        else:
+            train = train or self.build_train()
+            T = (self.bridge_length - train.rearmost_x0) / v
+        return max(1, math.ceil(T / dt - 1e-9))
+
+    def build_profile(self):
+        """The vertical rail irregularity r(x) [m] (approach and bridge alike)."""
+        return _build_profile(self.irregularity, self.base_dir, self.path)
+
+
+def _build_vehicle(v: dict) -> VehicleModel:
+    if v["kind"] == "moving_force":
+        return moving_force(v["load"])
+    if v["kind"] == "sprung_mass":
+        return sprung_mass(v["mass"], v["stiffness"], v["damping"], v["wheel_mass"])
+    return car2d(Car2dParams(**{k: v[k] for k in Car2dParams.__dataclass_fields__}))
+
+
+def _build_profile(irr: dict, base_dir: Path, file: str):
+    kind = irr["kind"]
+    if kind == "none":
+        return track.FlatProfile()
+    if kind == "sine":
+        return track.SineProfile(irr["amplitude"], irr["wavelength"], irr["phase"])
+    if kind == "file":
+        return track.load_profile_csv(base_dir / irr["path"])
+    spectrum = irr["spectrum"]
+    if spectrum.startswith("german"):
+        level = spectrum.split("-")[1]
+
+        def psd(Omega):
+            return track.german_psd(Omega, level=level, component="vertical")
+    else:
+        cls = int(spectrum.split("-")[1])
+
+        def psd(Omega):
+            return track.fra_psd(Omega, cls)
+
+    return track.SpectralProfile.from_psd(
+        psd, irr["wavelength_min"], irr["wavelength_max"], irr["n_bands"],
+        track.phase_seed(irr["seed"], "vertical"),
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Split ``KEY=VALUE`` into a dotted key path and a TOML value (bare words are strings)."""
+    if "=" not in text:
+        raise ValueError(f"--set {text!r}: expected KEY=VALUE")
+    key, value = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ValueError(f"--set {text!r}: empty key")
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    parts = key.replace("[", ".").replace("]", "").split(".")
+    return [p for p in parts if p], parsed
+
+
+def apply_overrides(raw: dict, overrides, file: str) -> dict:
+    """Apply ``--set`` overrides (dotted keys; array items by index, e.g. ``vehicles.0.mass``)."""
+    raw = copy.deepcopy(raw)
+    for text in overrides:
+        try:
+            parts, value = parse_override(text)
+        except ValueError as exc:
+            raise ScenarioError(file, "", str(exc)) from None
+        node = raw
+        for i, part in enumerate(parts[:-1]):
+            where = ".".join(parts[: i + 1])
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise ScenarioError(file, where, f"--set: no item {part} in this array")
+                node = node[int(part)]
+            elif isinstance(node, dict):
+                node = node.setdefault(part, {})
+            else:
+                raise ScenarioError(file, where, "--set: not a table")
+        last = parts[-1]
+        if isinstance(node, list):
+            if not last.isdigit() or int(last) >= len(node):
+                raise ScenarioError(file, ".".join(parts), "--set: no such array item")
+            node[int(last)] = value
+        elif isinstance(node, dict):
+            node[last] = value
+        else:
+            raise ScenarioError(file, ".".join(parts[:-1]), "--set: not a table")
+    return raw
+
+
+def load_scenario(path, overrides=()) -> Scenario:
+    """Read, override and validate a scenario file; raises :class:`ScenarioError`."""
+    path = Path(path)
+    file = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(file, "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(file, "", f"cannot read: {exc}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(file, "", f"not valid TOML: {exc}") from None
+    raw = apply_overrides(raw, overrides, file)
+    return validate(raw, file, path.parent)
+
+
+def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
+    """Validate a scenario given as a dict (the parsed TOML); raises :class:`ScenarioError`."""
+    base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
+    for key in raw:
+        if key not in TOP:
+            raise ScenarioError(file, key, f"unknown section (expected one of: {', '.join(TOP)})")
+    for key in ("run", "bridge", "vehicles"):
+        if key not in raw:
+            raise ScenarioError(file, key, "missing required section")
+    run = _validate_table(raw["run"], RUN, "run", file)
+    bridge = _validate_table(raw["bridge"], BRIDGE, "bridge", file)
+    length = float(sum(bridge["spans"]))
+
+    vehicles_raw = raw["vehicles"]
+    if not isinstance(vehicles_raw, list) or not vehicles_raw:
+        raise ScenarioError(file, "vehicles", "at least one [[vehicles]] entry is required")
+    vehicles = []
+    for i, v in enumerate(vehicles_raw):
+        prefix = f"vehicles[{i}]"
+        if not isinstance(v, dict):
+            raise ScenarioError(file, prefix, "must be a table")
+        if "kind" not in v:
+            raise ScenarioError(file, f"{prefix}.kind", "missing required key")
+        kind = v["kind"]
+        if kind not in VEHICLE:
+            raise ScenarioError(file, f"{prefix}.kind", f"must be one of "
+                                f"{', '.join(VEHICLE)} (got {kind!r})")  # fmt: skip
+        spec = {**_VEHICLE_COMMON, **VEHICLE[kind]}
+        checked = _validate_table(v, spec, prefix, file)
+        if kind == "car2d":
+            checked = _resolve_car2d(checked, prefix, file)
+        if checked["repeat"] > 1 and checked["spacing"] is None:
+            raise ScenarioError(file, f"{prefix}.spacing", "required when repeat > 1")
+        for k in range(checked["repeat"]):
+            entry = dict(checked)
+            entry["position"] = checked["position"] - k * (checked["spacing"] or 0.0)
+            vehicles.append(entry)
+
+    irr_raw = raw.get("irregularity", {"kind": "none"})
+    if not isinstance(irr_raw, dict):
+        raise ScenarioError(file, "irregularity", "must be a table")
+    ikind = irr_raw.get("kind", "none")
+    if ikind not in IRREGULARITY:
+        raise ScenarioError(file, "irregularity.kind",
+                            f"must be one of {', '.join(IRREGULARITY)} (got {ikind!r})")  # fmt: skip
+    irr = _validate_table(irr_raw, {"kind": Field("str", "none"), **IRREGULARITY[ikind]},
+                          "irregularity", file)  # fmt: skip
+    if ikind == "psd" and irr["wavelength_min"] >= irr["wavelength_max"]:
+        raise ScenarioError(file, "irregularity.wavelength_max",
+                            "must be greater than irregularity.wavelength_min")  # fmt: skip
+
+    out = _validate_table(raw.get("output", {}), OUTPUT, "output", file)
+    if out["monitors"] is None:
+        starts = np.concatenate([[0.0], np.cumsum(bridge["spans"])[:-1]])
+        mons = [Monitor(float(s + L / 2), f"{s + L / 2:g}") for s, L in
+                zip(starts, bridge["spans"], strict=True)]  # fmt: skip
+    else:
+        mons = []
+        for i, (xv, rv) in enumerate(zip(out["monitors"], raw["output"]["monitors"], strict=True)):
+            if not 0.0 <= xv <= length:
+                raise ScenarioError(file, f"output.monitors[{i}]",
+                                    f"{rv!r} is off the bridge (0 to {length:g} m)")  # fmt: skip
+            mons.append(Monitor(xv, str(rv)))
+        labels = [m.label for m in mons]
+        if len(set(labels)) != len(labels):
+            raise ScenarioError(file, "output.monitors", "duplicate monitor positions")
+
+    sc = Scenario(file, raw, run, bridge, tuple(vehicles), irr, tuple(mons), base_dir)
+    _check_buildable(sc)
+    return sc
+
+
+def _resolve_car2d(v: dict, prefix: str, file: str) -> dict:
+    names = list(Car2dParams.__dataclass_fields__)
+    base = CAR2D_PRESETS[v["preset"]] if v["preset"] else None
+    out = dict(v)
+    for name in names:
+        if out[name] is None:
+            if base is None:
+                raise ScenarioError(file, f"{prefix}.{name}",
+                                    "missing required key (or give a preset: "
+                                    f"{', '.join(CAR2D_PRESETS)})")  # fmt: skip
+            out[name] = float(getattr(base, name))
+    return out
+
+
+def _check_buildable(sc: Scenario) -> None:
+    """Checks that need the built objects: the irregularity file and its coverage."""
+    if sc.irregularity["kind"] != "file":
+        return
+    try:
+        profile = sc.build_profile()
+    except track.IrregularityError as exc:
+        raise ScenarioError(sc.path, "irregularity.path", str(exc)) from None
+    train = sc.build_train()
+    x0 = np.concatenate([v.contact_x0 for v in train.vehicles])
+    travel = sc.run["speed"] * sc.n_steps(train) * sc.run["dt"]
+    lo, hi = float(x0.min()), float(x0.max() + travel)
+    if lo < profile.x_min or hi > profile.x_max:
+        raise ScenarioError(
+            sc.path, "irregularity.path",
+            f"the profile covers x = {profile.x_min:g} to {profile.x_max:g} m but the contacts "
+            f"run from {lo:g} to {hi:g} m",
+        )  # fmt: skip
