@@ -74,19 +74,26 @@ class Simulation:
             [s for v, s in zip(self.vehicles, self.slices, strict=True) if v is not None],
             self.n_c,
         )
-        self.r_table = rail_at_contacts(profile, train.contact_x0, speed, params.dt, n_steps)
+        table = rail_at_contacts(profile, train.contact_x0 - speed * params.dt, speed, params.dt,
+                                 n_steps + 1)  # fmt: skip
+        self.r_before = table[0]  # r at t = -dt, for the initial rates of the rail under the wheels
+        self.r_table = table[1:]
         self.lam = np.zeros(self.n_c)
 
     def initialize(self) -> np.ndarray:
-        """Static equilibrium of every vehicle on the rail under its wheels; the bridge at rest.
+        """Every vehicle in static equilibrium on the rail under its wheels, moving with it (see
+        ``VehicleSolver.initialize``); the bridge at rest.
 
         Returns the static contact forces [N] (global order).
         """
-        r0 = self.r_table[0]
+        dt = self.params.dt
+        r0, r_next = self.r_table[0], self.r_table[1]
+        rate = (r_next - self.r_before) / (2 * dt)
+        accel = (r_next - 2 * r0 + self.r_before) / dt**2
         lam = np.zeros(self.n_c)
         for v, s in zip(self.vehicles, self.slices, strict=True):
             if v is not None:
-                lam[s] = v.initialize(r0[s])
+                lam[s] = v.initialize(r0[s], rate[s], accel[s])
         self.bridge.initialize()
         self.lam = lam
         return lam

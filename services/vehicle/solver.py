@@ -51,8 +51,17 @@ class VehicleSolver:
         self.state: State | None = None  # deviation from u_s
         self._du_free: np.ndarray | None = None
 
-    def initialize(self, r0: np.ndarray) -> np.ndarray:
-        """Static equilibrium on ``r0`` [m]; returns the static contact forces [N].
+    def initialize(self, r0: np.ndarray, rate=None, accel=None) -> np.ndarray:
+        """Start in static equilibrium on the rail profile ``r0`` [m]; returns the contact forces [N].
+
+        The vehicle is already moving: ``rate`` [m/s] and ``accel`` [m/s^2] are the time
+        derivatives of the rail height under the contacts (v r'(x) and v^2 r''(x)). The initial
+        velocities are those of the static equilibrium following the moving profile, and the
+        initial accelerations and contact forces satisfy the equations of motion with the contacts
+        accelerating with the rail, so a vehicle on an irregular rail gets no start-up impulse:
+
+            [K -W; W^T 0][u0; .] = [F_g; r0]        [K -W; W^T 0][v0; .] = [0; rate]
+            [M -W; W^T 0][a0; lam0] = [F_g - C v0 - K u0; accel]
 
         Notes
         -----
@@ -60,10 +69,17 @@ class VehicleSolver:
         """
         m = self.model
         n, nc = m.n_dof, m.n_contacts
-        A = np.block([[m.K, -m.W], [m.W.T, np.zeros((nc, nc))]])
-        x = sla.solve(A, np.concatenate([np.zeros(n), np.asarray(r0, float) - self.rail_offset]))
-        self.state = State(x[:n], np.zeros(n), np.zeros(n))
-        return self.lam_static + x[n:]
+        zeros = np.zeros(nc)
+        rate = zeros if rate is None else np.asarray(rate, float)
+        accel = zeros if accel is None else np.asarray(accel, float)
+        S = np.block([[m.K, -m.W], [m.W.T, np.zeros((nc, nc))]])
+        du0 = sla.solve(S, np.concatenate([np.zeros(n), np.asarray(r0, float) - self.rail_offset]))
+        v0 = sla.solve(S, np.concatenate([np.zeros(n), rate]))[:n]
+        du0 = du0[:n]
+        D = np.block([[m.M, -m.W], [m.W.T, np.zeros((nc, nc))]])
+        x = sla.solve(D, np.concatenate([self.load - m.C @ v0 - m.K @ du0, accel]))
+        self.state = State(du0, v0, x[:n])
+        return x[n:]
 
     @property
     def u(self) -> np.ndarray:

@@ -93,7 +93,11 @@ def cmd_plot(args) -> int:
     out = Path(args.dir)
     if not (out / "histories.csv").is_file():
         raise InputError(f"{out}: no histories.csv (run `railvbi run ... --out {out}` first)")
-    for path in plot_results(out):
+    try:
+        paths = plot_results(out)
+    except ValueError as exc:
+        raise InputError(f"{out / 'histories.csv'}: {exc}") from None
+    for path in paths:
         print(path)
     return 0
 

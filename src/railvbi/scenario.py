@@ -405,6 +405,11 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
     if ikind not in IRREGULARITY:
         raise ScenarioError(file, "irregularity.kind",
                             f"must be one of {', '.join(IRREGULARITY)} (got {ikind!r})")  # fmt: skip
+    for key in irr_raw:
+        owners = [k for k, spec in IRREGULARITY.items() if key in spec and k != ikind]
+        if key != "kind" and key not in IRREGULARITY[ikind] and owners:
+            raise ScenarioError(file, f"irregularity.{key}", f"not used with kind = {ikind!r} "
+                                f"(it belongs to kind = {owners[0]!r})")  # fmt: skip
     irr = _validate_table(irr_raw, {"kind": Field("str", "none"), **IRREGULARITY[ikind]},
                           "irregularity", file)  # fmt: skip
     if ikind == "psd" and irr["wavelength_min"] >= irr["wavelength_max"]:
@@ -457,7 +462,8 @@ def _check_buildable(sc: Scenario) -> None:
     train = sc.build_train()
     x0 = np.concatenate([v.contact_x0 for v in train.vehicles])
     travel = sc.run["speed"] * sc.n_steps(train) * sc.run["dt"]
-    lo, hi = float(x0.min()), float(x0.max() + travel)
+    lo = float(x0.min() - sc.run["speed"] * sc.run["dt"])  # initial rates use r at t = -dt
+    hi = float(x0.max() + travel)
     if lo < profile.x_min or hi > profile.x_max:
         raise ScenarioError(
             sc.path, "irregularity.path",

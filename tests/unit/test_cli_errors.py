@@ -1,0 +1,144 @@
+"""Bad input: every malformed scenario gives exit status 2 and one line naming file, key, problem."""
+
+import pytest
+
+from railvbi.cli import main
+
+GOOD = """
+[run]
+dt = 0.01
+speed = 20.0
+duration = 0.05
+
+[bridge]
+spans = [10.0]
+EI = 1.0e9
+mass = 1000.0
+
+[[vehicles]]
+kind = "sprung_mass"
+mass = 1000.0
+stiffness = 1.0e6
+
+[output]
+monitors = [5.0]
+"""
+
+# (case id, replacement of GOOD's text or a whole text, key expected in the message, problem word)
+CASES = [
+    ("unknown-key", GOOD.replace("dt = 0.01", "dt = 0.01\nsped = 3"), "run.sped", "unknown key"),
+    ("unknown-section", GOOD + "\n[extra]\na = 1\n", "extra", "unknown section"),
+    ("missing-key", GOOD.replace("EI = 1.0e9\n", ""), "bridge.EI", "missing"),
+    ("missing-section", GOOD.replace("[bridge]", "[bridgeX]"), "bridgeX", "unknown section"),
+    ("wrong-type", GOOD.replace("dt = 0.01", 'dt = "fast"'), "run.dt", "must be a number"),
+    ("bool-as-number", GOOD.replace("dt = 0.01", "dt = true"), "run.dt", "must be a number"),
+    ("dt-zero", GOOD.replace("dt = 0.01", "dt = 0.0"), "run.dt", "must be > 0"),
+    ("dt-negative", GOOD.replace("dt = 0.01", "dt = -1e-3"), "run.dt", "must be > 0"),
+    ("mass-zero", GOOD.replace("mass = 1000.0\nstiffness", "mass = 0.0\nstiffness"),
+     "vehicles[0].mass", "must be > 0"),
+    ("bridge-mass-negative", GOOD.replace("mass = 1000.0\n\n[[", "mass = -5.0\n\n[["),
+     "bridge.mass", "must be > 0"),
+    ("no-vehicles", GOOD.split("[[vehicles]]")[0] + "[output]\nmonitors = [5.0]\n", "vehicles",
+     "missing"),
+    ("empty-vehicles", "vehicles = []\n" + GOOD.split("[[vehicles]]")[0], "vehicles",
+     "at least one"),
+    ("unknown-vehicle-kind", GOOD.replace('kind = "sprung_mass"', 'kind = "tram"'),
+     "vehicles[0].kind", "must be one of"),
+    ("vehicle-unknown-key", GOOD.replace("stiffness = 1.0e6", "stiffness = 1.0e6\nload = 3.0"),
+     "vehicles[0].load", "unknown key"),
+    ("monitor-off-bridge", GOOD.replace("monitors = [5.0]", "monitors = [12.0]"),
+     "output.monitors[0]", "off the bridge"),
+    ("monitor-negative", GOOD.replace("monitors = [5.0]", "monitors = [-1.0]"),
+     "output.monitors[0]", "off the bridge"),
+    ("spans-empty", GOOD.replace("spans = [10.0]", "spans = []"), "bridge.spans", "non-empty"),
+    ("span-negative", GOOD.replace("spans = [10.0]", "spans = [10.0, -2.0]"), "bridge.spans",
+     "item 1"),
+    ("solver-unknown", GOOD.replace("dt = 0.01", 'dt = 0.01\nsolver = "magic"'), "run.solver",
+     "must be one of"),
+    ("elements-float", GOOD.replace("mass = 1000.0\n\n[[", "mass = 1000.0\nelements_per_span = 2.5"
+                                    "\n\n[["), "bridge.elements_per_span", "integer"),
+    ("damping-ratio-one", GOOD.replace("mass = 1000.0\n\n[[", "mass = 1000.0\ndamping_ratio = 1.0"
+                                       "\n\n[["), "bridge.damping_ratio", "must be <"),
+    ("car2d-no-preset", GOOD.replace('kind = "sprung_mass"\nmass = 1000.0\nstiffness = 1.0e6',
+                                     'kind = "car2d"'), "vehicles[0].body_mass", "missing"),
+    ("car2d-bad-preset", GOOD.replace('kind = "sprung_mass"\nmass = 1000.0\nstiffness = 1.0e6',
+                                      'kind = "car2d"\npreset = "tgv"'), "vehicles[0].preset",
+     "must be one of"),
+    ("repeat-without-spacing", GOOD.replace("stiffness = 1.0e6", "stiffness = 1.0e6\nrepeat = 3"),
+     "vehicles[0].spacing", "required"),
+    ("irregularity-kind", GOOD + '\n[irregularity]\nkind = "bumpy"\n', "irregularity.kind",
+     "must be one of"),
+    ("psd-bad-spectrum", GOOD + '\n[irregularity]\nkind = "psd"\nspectrum = "swiss"\n',
+     "irregularity.spectrum", "must be one of"),
+    ("psd-band-reversed", GOOD + '\n[irregularity]\nkind = "psd"\nspectrum = "german-low"\n'
+     "wavelength_min = 90.0\n", "irregularity.wavelength_max", "greater"),
+    ("sine-key-on-none", GOOD + '\n[irregularity]\nkind = "none"\namplitude = 1e-3\n',
+     "irregularity.amplitude", "not used with kind"),
+    ("irregularity-file-missing", GOOD + '\n[irregularity]\nkind = "file"\npath = "nope.csv"\n',
+     "irregularity.path", "not found"),
+    ("irregularity-file-bad", GOOD + '\n[irregularity]\nkind = "file"\npath = "bad.csv"\n',
+     "irregularity.path", "line 2"),
+    ("irregularity-file-short", GOOD + '\n[irregularity]\nkind = "file"\npath = "short.csv"\n',
+     "irregularity.path", "covers"),
+    ("toml-syntax", "[run\ndt = 1", "", "not valid TOML"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("text,key,problem", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_malformed_scenario_exits_2_naming_the_key(tmp_path, capsys, text, key, problem):
+    """Exit 2, one line on stderr with the file, the key and the problem; no output files."""
+    (tmp_path / "bad.csv").write_text("x,r\n0.0,abc\n")
+    (tmp_path / "short.csv").write_text("x,r\n0.0,0.0\n0.5,0.0\n")
+    path = tmp_path / "scenario.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    code = main(["run", str(path), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert str(path) in lines[0]
+    assert key in lines[0] and problem in lines[0], lines[0]
+    assert "Traceback" not in err
+    assert not (out / "summary.json").exists() and not (out / "histories.csv").exists()
+
+
+def test_good_scenario_of_the_table_runs(tmp_path):
+    """The base text of the table is valid, so each case fails for its own reason."""
+    path = tmp_path / "scenario.toml"
+    path.write_text(GOOD)
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "summary.json").exists()
+
+
+def test_missing_scenario_file_exits_2(tmp_path, capsys):
+    """A scenario path that does not exist is named in the message."""
+    code = main(["run", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")])
+    assert code == 2
+    assert "nope.toml: file not found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [("run.dt=-1", "run.dt"), ("vehicles.3.mass=1", "vehicles.3"), ("run.speed", "expected KEY=VALUE"),
+     ("bridge.spans=[1.0, 0.0]", "bridge.spans")],
+)  # fmt: skip
+def test_bad_set_override_exits_2(tmp_path, capsys, override, key):
+    """--set values are validated like the file; malformed overrides are reported."""
+    path = tmp_path / "scenario.toml"
+    path.write_text(GOOD)
+    code = main(["run", str(path), "--out", str(tmp_path / "o"), "--set", override])
+    assert code == 2
+    assert key in capsys.readouterr().err
+
+
+def test_failed_iterative_run_leaves_no_results(tmp_path, capsys):
+    """A run that fails (no convergence in 1 iteration) exits 1 and writes no result files."""
+    path = tmp_path / "scenario.toml"
+    path.write_text(GOOD)
+    out = tmp_path / "o"
+    code = main(["run", str(path), "--out", str(out), "--solver", "iterative",
+                 "--set", "run.max_iterations=1"])  # fmt: skip
+    assert code == 1
+    assert "no convergence" in capsys.readouterr().err
+    assert not (out / "summary.json").exists() and not (out / "histories.csv").exists()
