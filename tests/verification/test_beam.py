@@ -10,7 +10,7 @@ EI, MASS = 8.323e9, 2303.0
 
 @pytest.mark.parametrize("n_el", [20, 40])
 def test_simply_supported_first_three_frequencies_match_euler_bernoulli(n_el):
-    """First three frequencies of a simply supported beam within 0.1% of f_j = j^2 pi/(2L^2) sqrt(EI/m)."""
+    """First three simply supported frequencies within 0.1% of j^2 pi/(2L^2) sqrt(EI/m)."""
     beam = build_beam([25.0], EI, MASS, n_el)
     fe = natural_frequencies(beam.M, beam.K, 3)
     ref = simply_supported_frequencies(25.0, EI, MASS, 3)

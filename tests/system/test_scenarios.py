@@ -1,0 +1,61 @@
+"""Every scenario in scenarios/ loads, runs briefly through the CLI and honours the results contract."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+from railvbi.runner import read_histories
+from railvbi.scenario import load_scenario
+
+ALL = sorted(p.name for p in SCENARIOS.glob("*.toml"))
+
+
+def test_there_are_example_scenarios():
+    """The two required examples exist."""
+    assert {"yang-yau-sprung-mass.toml", "ice3-train-two-span-psd.toml"} <= set(ALL)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_scenario_runs_from_the_command_line(tmp_path, name):
+    """`railvbi run` (0.25 s of it) exits 0 and writes histories.csv and summary.json."""
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "railvbi.cli", "run", str(SCENARIOS / name), "--out", str(out),
+         "--set", "run.duration=0.25"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == "" and proc.stderr == ""  # quiet when not on a terminal
+    cols, data = read_histories(out / "histories.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    sc = load_scenario(SCENARIOS / name, ["run.duration=0.25"])
+    assert summary["steps"] == sc.n_steps() == data.shape[0] - 1
+    assert summary["dt"] == sc.run["dt"] and summary["solver"] == sc.solver
+    assert summary["wall_time_s"] > 0
+    assert set(summary["max_abs"]) == set(cols) - {"t"}
+    for i, c in enumerate(cols[1:], start=1):
+        assert summary["max_abs"][c] == float(np.max(np.abs(data[:, i])))
+    assert np.allclose(np.diff(data[:, 0]), sc.run["dt"])
+    assert np.all(np.isfinite(data))
+    for m in sc.monitors:
+        assert f"bridge.uz@{m.label}" in cols and f"bridge.az@{m.label}" in cols
+    for k, tv in enumerate(sc.build_train().vehicles):
+        for dof in tv.model.dof_names:
+            assert f"vehicle{k}.{dof}.u" in cols and f"vehicle{k}.{dof}.a" in cols
+        for j in range(tv.model.n_contacts):
+            assert f"vehicle{k}.contact{j}.force" in cols
+
+
+def test_histories_csv_round_trips_exactly(tmp_path):
+    """histories.csv holds 17 significant digits: reading it back gives the run's floats exactly."""
+    from railvbi.runner import run_scenario, write_results
+
+    res = run_scenario(load_scenario(SCENARIOS / "yang-yau-sprung-mass.toml", ["run.duration=0.1"]))
+    write_results(tmp_path, res)
+    cols, data = read_histories(tmp_path / "histories.csv")
+    assert cols == res.columns
+    assert data.tobytes() == res.data.tobytes()
