@@ -25,7 +25,10 @@ Target (project acceptance): llm at least 5x faster per step than coupled.
 
 Correctness: a benchmark that compares wrong answers is useless. The script checks that llm
 and coupled agree: for every history column c but t, ``max|llm_c - coupled_c| / max|llm_c|``,
-and the maximum over the columns must be <= ``--rtol`` (default 1e-9). It also prints the same
+must be <= ``--rtol`` (default 1e-8) for displacements and contact forces and <= ``--rtol-acc``
+(default 1e-6) for accelerations: on this 400-element beam the round-off floor (two llm runs
+differing only in the rounding of the bridge solve) is ~1e-9 on displacements and ~7e-8 on deck
+accelerations, because accelerations carry the round-off of du times a0 ~ 4e6. It also prints the same
 figure for iterative vs llm (only for information: the iterative solver stops at its tolerance).
 The check uses the first timed repeat (the runs are deterministic).
 
@@ -159,9 +162,12 @@ def main(argv=None) -> int:
                         help="timed runs of each solver, interleaved (default 3)")  # fmt: skip
     parser.add_argument("--quick", action="store_true",
                         help="smoke test: --duration 0.2 --repeats 1")  # fmt: skip
-    parser.add_argument("--rtol", type=float, default=1e-9,
-                        help="limit of the llm vs coupled max relative difference per column "
-                        "(default 1e-9)")  # fmt: skip
+    parser.add_argument("--rtol", type=float, default=1e-8,
+                        help="limit of the llm vs coupled max relative difference per column for "
+                        "displacements and contact forces (default 1e-8)")  # fmt: skip
+    parser.add_argument("--rtol-acc", type=float, default=1e-6,
+                        help="the same limit for accelerations (default 1e-6: accelerations carry "
+                        "the round-off of du times a0 ~ 4e6, see README)")  # fmt: skip
     parser.add_argument("--no-warmup", action="store_true",
                         help="skip the short untimed warm-up run of each solver")  # fmt: skip
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the numbers here")
@@ -179,7 +185,7 @@ def main(argv=None) -> int:
     n_elem = sc.bridge["elements_per_span"] * len(sc.bridge["spans"])
     print("railvbi solver benchmark: llm vs coupled vs iterative")
     print(f"  case      : 8 x car2d 'ice3' (spacing 25 m, front wheelset at -5 m), "
-          f"{len(sc.vehicles) * 4} contacts")  # fmt: skip
+          f"{sc.build_train().n_constraints} contacts")  # fmt: skip
     print(f"  bridge    : 2 x 30 m continuous beam, {n_elem} elements, EI = 1e11, m = 12000, "
           f"zeta = 0.01")  # fmt: skip
     print(f"  run       : v = {sc.run['speed']} m/s, dt = {sc.run['dt']} s, generalized-alpha "
@@ -259,7 +265,12 @@ def main(argv=None) -> int:
 
     rel_c = column_rel_diff(first["llm"], first["coupled"])
     rel_i = column_rel_diff(first["llm"], first["iterative"])
-    ok = rel_c[0][0] <= args.rtol
+    limit = {"acceleration": args.rtol_acc}
+
+    def over_limit(rel):
+        return [(v, n) for v, n in rel if v > limit.get(quantity(n), args.rtol)]
+
+    ok = not over_limit(rel_c)
     print()
     print("Agreement, max over history columns of max|a - b| / max|a| (a = llm):")
     for label, rel in (("coupled", rel_c), ("iterative", rel_i)):
@@ -267,12 +278,14 @@ def main(argv=None) -> int:
         detail = ", ".join(f"{k} {v:.2e} ({n})" for k, (v, n) in kinds.items())
         print(f"  llm vs {label:<9} {rel[0][0]:.3e} worst {rel[0][1]}")
         print(f"    by quantity: {detail}")
-    over = [(v, n) for v, n in rel_c if v > args.rtol]
+    over = over_limit(rel_c)
+    lim_text = f"{args.rtol:g} (displacements, forces) / {args.rtol_acc:g} (accelerations)"
     if ok:
-        print(f"Check   llm vs coupled <= {args.rtol:g}: PASS ({len(rel_c)} columns)")
+        print(f"Check   llm vs coupled <= {lim_text}: PASS ({len(rel_c)} columns)")
     else:
-        print(f"Check   llm vs coupled <= {args.rtol:g}: FAIL, {len(over)} of {len(rel_c)} columns "
+        print(f"Check   llm vs coupled <= {lim_text}: FAIL, {len(over)} of {len(rel_c)} columns "
               f"over: " + ", ".join(f"{n} {v:.2e}" for v, n in over[:6]))  # fmt: skip
+        print("        see benchmarks/README.md, 'Agreement check' (round-off floor of this case)")
     print(f"\nBenchmark time {bench_s:.1f} s", flush=True)
 
     if args.json:
@@ -284,7 +297,7 @@ def main(argv=None) -> int:
             "environment": {
                 **env,
                 "loadavg_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-            },  # fmt: skip
+            },
             "time_per_step_us": {
                 s: {"runs": per_step[s], "median": med[s], "min": mn[s]} for s in SOLVERS
             },
@@ -296,12 +309,13 @@ def main(argv=None) -> int:
                     "paired_median": paired[s],
                 }
                 for s in ("coupled", "iterative")
-            },  # fmt: skip
+            },
             "target": {"coupled/llm_min_ratio": TARGET_COUPLED_OVER_LLM, "met": met},
             "iterative_iterations": iterations,
             "agreement": {
                 "metric": "max over columns of max|a-b|/max|a|, a = llm",
                 "rtol": args.rtol,
+                "rtol_acc": args.rtol_acc,
                 "passed": ok,
                 "llm_vs_coupled": {
                     "max": rel_c[0][0],
@@ -313,7 +327,7 @@ def main(argv=None) -> int:
                     "worst_column": rel_i[0][1],
                     "by_quantity": by_quantity(rel_i),
                 },
-            },  # fmt: skip
+            },
             "benchmark_time_s": bench_s,
         }
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -58,6 +58,7 @@ class BridgeSolver:
         self.G = self.integrator.solve(np.eye(model.n_dof))
         self.state: State | None = None
         self._pending: tuple | None = None
+        self._rows_block, self._rows = -1, None
 
     @property
     def n_contacts(self) -> int:
@@ -80,9 +81,24 @@ class BridgeSolver:
             np.add.at(F, dofs, -vals * self.load_P[:, None])
         return F
 
+    ROW_BLOCK = 256  # steps of contact rows tabulated at once
+
     def contact_rows(self, step: int) -> tuple[np.ndarray, np.ndarray]:
-        """W^B at ``step`` as per-contact (dofs, values), each (n_contacts, 4)."""
-        return self.model.interpolation(self.contact_positions(step))
+        """W^B at ``step`` as per-contact (dofs, values), each (n_contacts, 4).
+
+        Positions are known in advance (x0 + v t), so rows are tabulated for blocks of steps.
+        """
+        block = step // self.ROW_BLOCK
+        if self._rows_block != block:
+            first = block * self.ROW_BLOCK
+            steps = np.arange(first, first + self.ROW_BLOCK)
+            x = self.contact_x0[None, :] + self.speed * (steps[:, None] * self.params.dt)
+            dofs, vals = self.model.interpolation(x.ravel())
+            shape = (self.ROW_BLOCK, self.n_contacts, 4)
+            self._rows = (dofs.reshape(shape), vals.reshape(shape))
+            self._rows_block = block
+        i = step - block * self.ROW_BLOCK
+        return self._rows[0][i], self._rows[1][i]
 
     def contact_matrix(self, step: int):
         """W^B at ``step`` as a sparse (n_dof, n_contacts) matrix."""
@@ -116,8 +132,14 @@ class BridgeSolver:
         du_free = self.integrator.solve(self.increment_rhs(step))
         dofs, vals = self.contact_rows(step)
         d = (vals * (self.state.u + du_free)[dofs]).sum(axis=1)
-        Gc = self.G[dofs[:, :, None, None], dofs[None, None, :, :]]
-        F = np.einsum("ia,iajb,jb->ij", vals, Gc, vals)
+        n_c = self.n_contacts
+        F = np.zeros((n_c, n_c))
+        on = np.flatnonzero(np.any(vals != 0.0, axis=1))  # contacts on the bridge
+        if on.size:
+            dn, vn = dofs[on].ravel(), vals[on]
+            Gs = self.G[np.ix_(dn, dn)] * vn.ravel()[None, :]  # G W columns, 4 rows per contact
+            Gs = Gs.reshape(4 * on.size, on.size, 4).sum(axis=2)
+            F[np.ix_(on, on)] = (Gs.reshape(on.size, 4, on.size) * vn[:, :, None]).sum(axis=1)
         self._pending = (du_free, dofs, vals)
         return d, F
 
@@ -133,9 +155,8 @@ class BridgeSolver:
 
     def contact_load(self, dofs, vals, lam) -> np.ndarray:
         """W^B lam as a DOF vector [N] from the contact rows."""
-        f = np.zeros(self.model.n_dof)
-        np.add.at(f, dofs, vals * np.asarray(lam)[:, None])
-        return f
+        w = (vals * np.asarray(lam)[:, None]).ravel()
+        return np.bincount(dofs.ravel(), weights=w, minlength=self.model.n_dof)
 
     def commit(self, du: np.ndarray) -> None:
         """Accept the increment du = u_{n+1} - u_n [m] (also used by the baseline solvers)."""

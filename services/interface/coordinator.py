@@ -74,10 +74,7 @@ class Simulation:
             [s for v, s in zip(self.vehicles, self.slices, strict=True) if v is not None],
             self.n_c,
         )
-        table = rail_at_contacts(profile, train.contact_x0 - speed * params.dt, speed, params.dt,
-                                 n_steps + 1)  # fmt: skip
-        self.r_before = table[0]  # r at t = -dt, for the initial rates of the rail under the wheels
-        self.r_table = table[1:]
+        self.r_before, self.r_table = contact_rail(profile, train.contact_x0, speed, params.dt, n_steps)
         self.lam = np.zeros(self.n_c)
 
     def initialize(self) -> np.ndarray:
@@ -86,10 +83,7 @@ class Simulation:
 
         Returns the static contact forces [N] (global order).
         """
-        dt = self.params.dt
-        r0, r_next = self.r_table[0], self.r_table[1]
-        rate = (r_next - self.r_before) / (2 * dt)
-        accel = (r_next - 2 * r0 + self.r_before) / dt**2
+        r0, rate, accel = initial_rail_rates(self.r_before, self.r_table, self.params.dt)
         lam = np.zeros(self.n_c)
         for v, s in zip(self.vehicles, self.slices, strict=True):
             if v is not None:
@@ -123,9 +117,25 @@ class Simulation:
         return 0
 
 
+def contact_rail(profile, contact_x0, speed: float, dt: float, n_steps: int):
+    """Rail irregularity under every contact: (r at t = -dt, table for steps 0..n_steps) [m]."""
+    table = rail_at_contacts(profile, np.asarray(contact_x0) - speed * dt, speed, dt, n_steps + 1)
+    return table[0], table[1:]
+
+
+def initial_rail_rates(r_before: np.ndarray, r_table: np.ndarray, dt: float):
+    """r, dr/dt and d2r/dt2 under the contacts at t = 0 (central differences over one step)."""
+    r0, r_next = r_table[0], r_table[1]
+    return r0, (r_next - r_before) / (2 * dt), (r_next - 2 * r0 + r_before) / dt**2
+
+
 def rail_at_contacts(profile, contact_x0, speed: float, dt: float, n_steps: int) -> np.ndarray:
     """r at every contact for steps 0..n_steps, shape (n_steps + 1, n_c) [m], tabulated once."""
     contact_x0 = np.asarray(contact_x0, dtype=float)
+    on_grid = getattr(profile, "on_grid", None)
+    if on_grid is not None:  # spectral profiles: fast evaluation on each contact's uniform grid
+        cols = [on_grid(x0, speed * dt, n_steps + 1) for x0 in contact_x0]
+        return np.column_stack(cols) if cols else np.zeros((n_steps + 1, 0))
     t = np.arange(n_steps + 1) * dt
     table = np.empty((n_steps + 1, contact_x0.size))
     chunk = 512

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
+_dposv = sla.lapack.dposv  # Cholesky solve of the SPD interface system
 
 def assemble_vehicle_flexibility(blocks, slices, n_c: int) -> np.ndarray:
     """Block-diagonal F^V (n_c, n_c) [m/N] from per-vehicle blocks placed at ``slices``."""
@@ -30,6 +31,8 @@ def solve_interface(
     """Contact forces lam [N] (on the vehicles, +z) and auxiliary displacements u^f [m]."""
     if dV.size == 0:
         return np.zeros(0), np.zeros(0)
-    lam = sla.solve(FV + FB, dB + r - dV, assume_a="pos")
+    lam, info = _dposv(FV + FB, dB + r - dV)[1:]
+    if info != 0:
+        raise np.linalg.LinAlgError(f"interface system is not positive definite (info {info})")
     uf = dV + FV @ lam
     return lam, uf

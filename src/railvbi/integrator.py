@@ -34,6 +34,7 @@ import enum
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -105,43 +106,86 @@ class LinearIntegrator:
     """Generalized-alpha integrator for ``M a + C v + K u = F + W lam`` with a constant ``Khat``.
 
     ``M``, ``C``, ``K`` are scipy.sparse or dense arrays of shape (n, n). ``Khat`` is assembled
-    and factorized once, at construction; the time loop only back-substitutes.
+    and factorized once, at construction; the time loop only back-substitutes. The factorization
+    suits the size: an explicit inverse for small dense systems (vehicles, n <= 64), a banded
+    Cholesky factor for banded SPD systems (beams), sparse LU otherwise.
     """
+
+    DENSE_MAX = 64
+    BAND_MAX = 64
 
     def __init__(self, M, C, K, params: IntegratorParams):
         self.params = params
-        self.M = sp.csr_matrix(M)
-        self.C = sp.csr_matrix(C)
-        self.K = sp.csr_matrix(K)
-        a0, a1 = params.a[0], params.a[1]
+        a0, a1, a2, a3, a4, a5 = params.a
         am, af = params.alpha_m, params.alpha_f
-        self.Khat = sp.csc_matrix((1 - am) * a0 * self.M + (1 - af) * a1 * self.C + (1 - af) * self.K)
-        self.n = self.Khat.shape[0]
-        self._lu = spla.splu(self.Khat) if self.n else None
+        self._a0, self._a2, self._a3 = a0, a2, a3
+        self.n = M.shape[0]
+        dense = self.n <= self.DENSE_MAX
+        conv = (lambda X: X.toarray() if sp.issparse(X) else np.asarray(X, float)) if dense else (
+            lambda X: sp.csr_matrix(X))  # fmt: skip
+        self.M, self.C, self.K = conv(M), conv(C), conv(K)
+        Khat = (1 - am) * a0 * self.M + (1 - af) * a1 * self.C + (1 - af) * self.K
+        # R = Fterm - K u + Bv v + Ba a  (module docstring, constants folded once)
+        self._Bv = (1 - am) * a2 * self.M + ((1 - af) * a4 - af) * self.C
+        self._Ba = ((1 - am) * a3 - am) * self.M + (1 - af) * a5 * self.C
+        self.Khat = sp.csc_matrix(Khat)
+        self._inv = self._band = self._lu = None
+        if self.n == 0:
+            pass
+        elif dense:
+            self._inv = np.linalg.inv(Khat)
+        else:
+            self._band = _banded_cholesky(self.Khat, self.BAND_MAX)
+            if self._band is None:
+                self._lu = spla.splu(self.Khat)
         self.n_factorizations = 1
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Back-substitute ``Khat x = rhs`` (rhs of shape (n,) or (n, k))."""
         if self.n == 0:
             return np.zeros_like(rhs)
+        if self._inv is not None:
+            return self._inv @ rhs
+        if self._band is not None:
+            x, info = _dpbtrs(self._band, rhs, lower=0)
+            if info:  # pragma: no cover - LAPACK argument error
+                raise RuntimeError(f"dpbtrs failed: {info}")
+            return x
         return self._lu.solve(rhs)
 
     def increment_rhs(self, state: State, F_next: np.ndarray, F_prev: np.ndarray) -> np.ndarray:
         """R of the module docstring (Khat du = R + W lam) from the state at step n and the
         loads at steps n+1 and n."""
-        _, _, a2, a3, a4, a5 = self.params.a
-        am, af = self.params.alpha_m, self.params.alpha_f
-        u, v, a = state.u, state.v, state.a
+        af = self.params.alpha_f
         rhs = (1 - af) * F_next + af * F_prev if af else F_next.copy()
-        rhs -= self.K @ u
-        rhs += self.M @ ((1 - am) * (a2 * v + a3 * a) - am * a)
-        rhs += self.C @ ((1 - af) * (a4 * v + a5 * a) - af * v)
+        rhs -= self.K @ state.u
+        rhs += self._Bv @ state.v
+        rhs += self._Ba @ state.a
         return rhs
 
     def update(self, state: State, du: np.ndarray) -> State:
         """Newmark update given the increment du = u_{n+1} - u_n (method.md §3)."""
-        a0, _, a2, a3, _, _ = self.params.a
         g, dt = self.params.gamma, self.params.dt
-        a_next = a0 * du - a2 * state.v - a3 * state.a
+        a_next = self._a0 * du - self._a2 * state.v - self._a3 * state.a
         v_next = state.v + dt * ((1 - g) * state.a + g * a_next)
         return State(u=state.u + du, v=v_next, a=a_next)
+
+
+def _banded_cholesky(A: sp.csc_matrix, max_band: int):
+    """Upper banded Cholesky factor of SPD ``A`` in LAPACK storage, or None if A is not banded
+    within ``max_band`` or not positive definite."""
+    coo = A.tocoo()
+    if coo.nnz == 0:
+        return None
+    band = int(np.max(np.abs(coo.row - coo.col)))
+    if band > max_band:
+        return None
+    n = A.shape[0]
+    ab = np.zeros((band + 1, n))
+    upper = coo.col >= coo.row
+    ab[band + coo.row[upper] - coo.col[upper], coo.col[upper]] = coo.data[upper]
+    c, info = sla.lapack.dpbtrf(ab, lower=0)
+    return c if info == 0 else None
+
+
+_dpbtrs = sla.lapack.dpbtrs

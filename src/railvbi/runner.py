@@ -60,13 +60,24 @@ def history_columns(train: Train, monitors) -> list[str]:
 def history_row(sim: Simulation, step: int) -> np.ndarray:
     """One row of histories for the current state of ``sim`` (order of ``history_columns``)."""
     uz, az = sim.bridge.monitors()
-    parts = [np.array([step * sim.params.dt]), np.column_stack([uz, az]).ravel()]
-    for tv, v, s in zip(sim.train.vehicles, sim.vehicles, sim.slices, strict=True):
-        if v is None:
+    per_vehicle = [
+        None if v is None else (v.u, v.state.a, sim.lam[s])
+        for v, s in zip(sim.vehicles, sim.slices, strict=True)
+    ]
+    return assemble_row(step * sim.params.dt, uz, az, sim.train, per_vehicle)
+
+
+def assemble_row(t: float, uz, az, train: Train, per_vehicle) -> np.ndarray:
+    """A histories row from the bridge monitors and, per vehicle, (u, a, contact forces) or None
+    for a moving force (whose contact forces are its loads)."""
+    parts = [np.array([t]), np.column_stack([uz, az]).ravel()]
+    for tv, pv in zip(train.vehicles, per_vehicle, strict=True):
+        if pv is None:
             parts.append(tv.model.loads)
         else:
-            parts.append(np.column_stack([v.u, v.state.a]).ravel())
-            parts.append(sim.lam[s])
+            u, a, lam = pv
+            parts.append(np.column_stack([u, a]).ravel())
+            parts.append(lam)
     return np.concatenate(parts)
 
 

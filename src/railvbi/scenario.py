@@ -128,7 +128,7 @@ RUN = {
     "solver": Field("str", "llm", choices=SOLVERS),
     "duration": Field("float", None, gt=0.0),
     "integrator": Field("str", "generalized-alpha", choices=tuple(s.value for s in Scheme)),
-    "rho_inf": Field("float", 0.9, ge=0.0, le=1.0),
+    "rho_inf": Field("float", 0.8, ge=0.0, le=1.0),
     "tolerance": Field("float", 1e-8, gt=0.0, lt=1.0),
     "max_iterations": Field("int", 200, ge=1),
 }

@@ -1,0 +1,151 @@
+"""The Zenoh transport: the only module outside the service adapters that imports zenoh.
+
+One Zenoh session per process. Publishers use reliable delivery with congestion control BLOCK (the
+default DROP loses messages under load). Subscribers use a Python callback that puts an
+:class:`~railvbi.transport.Event` into the node's queue, so a node waits with a timeout (the
+default FIFO handler's ``recv()`` has none). :meth:`ZenohTransport.close` undeclares every
+subscriber and token before closing the session: a session with live callback subscribers hangs at
+interpreter exit otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+
+import zenoh
+
+from railvbi.transport import Event
+
+
+class TransportError(RuntimeError):
+    """A Zenoh configuration or session problem, with a message for people."""
+
+
+def make_config(
+    mode: str = "peer",
+    connect=(),
+    listen=(),
+    config_file: str | None = None,
+    scouting: bool = False,
+) -> zenoh.Config:
+    """A Zenoh config from a file (JSON5) or defaults, then the explicit options on top.
+
+    Multicast scouting and gossip are off unless ``scouting`` is true, so processes only find the
+    endpoints they are told about (and tests on fixed loopback ports never meet by accident).
+    """
+    try:
+        cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    except Exception as exc:  # zenoh raises its own error types with a message
+        raise TransportError(f"{config_file}: cannot read Zenoh config: {exc}") from None
+    try:
+        cfg.insert_json5("mode", json.dumps(mode))
+        if connect:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        if listen:
+            cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if not scouting:
+            cfg.insert_json5("scouting/multicast/enabled", "false")
+            cfg.insert_json5("scouting/gossip/enabled", "false")
+    except Exception as exc:
+        raise TransportError(f"invalid Zenoh option: {exc}") from None
+    return cfg
+
+
+class _Pub:
+    def __init__(self, pub):
+        self._pub = pub
+        self._lock = threading.Lock()
+        self._done = False
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+    def undeclare(self) -> None:
+        if not self._done:
+            self._done = True
+            self._pub.undeclare()
+
+
+class _Handle:
+    def __init__(self, obj):
+        self._obj = obj
+        self._done = False
+
+    def undeclare(self) -> None:
+        if not self._done:
+            self._done = True
+            try:
+                self._obj.undeclare()
+            except Exception:  # the session may already be closing; nothing left to release
+                pass
+
+
+class ZenohTransport:
+    """A :class:`~railvbi.transport.Transport` over one Zenoh session."""
+
+    def __init__(self, config: zenoh.Config):
+        try:
+            self.session = zenoh.open(config)
+        except Exception as exc:
+            raise TransportError(f"cannot open Zenoh session: {exc}") from None
+        self._handles: list = []
+        self._closed = False
+
+    def publisher(self, key: str) -> _Pub:
+        """A reliable, blocking publisher on ``key``."""
+        pub = _Pub(
+            self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        )
+        self._handles.append(pub)
+        return pub
+
+    def subscribe(self, key_expr: str, sink: queue.SimpleQueue, tag: str) -> _Handle:
+        """Samples matching ``key_expr`` go into ``sink`` as ``Event(tag, key, payload)``."""
+
+        def callback(sample):
+            sink.put(Event(tag, str(sample.key_expr), sample.payload.to_bytes()))
+
+        h = _Handle(self.session.declare_subscriber(key_expr, callback))
+        self._handles.append(h)
+        return h
+
+    def declare_token(self, key: str) -> _Handle:
+        """A liveliness token on ``key`` (it vanishes when the process dies or closes)."""
+        h = _Handle(self.session.liveliness().declare_token(key))
+        self._handles.append(h)
+        return h
+
+    def watch_tokens(self, key_expr: str, sink: queue.SimpleQueue, tag: str) -> _Handle:
+        """Liveliness changes of tokens matching ``key_expr``, present tokens first."""
+
+        def callback(sample):
+            alive = sample.kind == zenoh.SampleKind.PUT
+            sink.put(Event(tag, str(sample.key_expr), alive=alive))
+
+        h = _Handle(self.session.liveliness().declare_subscriber(key_expr, callback, history=True))
+        self._handles.append(h)
+        return h
+
+    def close(self) -> None:
+        """Undeclare subscribers, tokens and publishers, then close the session; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        for h in reversed(self._handles):
+            h.undeclare()
+        self._handles.clear()
+        try:
+            self.session.close()
+        except Exception:  # closing twice or after a failed link is harmless
+            pass
+
+
+def open_router(listen, config_file: str | None = None) -> zenoh.Session:
+    """Open a Python-hosted Zenoh router session listening on ``listen`` endpoints."""
+    cfg = make_config("router", (), listen, config_file, scouting=False)
+    try:
+        return zenoh.open(cfg)
+    except Exception as exc:
+        raise TransportError(f"cannot start Zenoh router on {list(listen)}: {exc}") from None
