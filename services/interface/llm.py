@@ -17,6 +17,7 @@ import scipy.linalg as sla
 
 _dposv = sla.lapack.dposv  # Cholesky solve of the SPD interface system
 
+
 def assemble_vehicle_flexibility(blocks, slices, n_c: int) -> np.ndarray:
     """Block-diagonal F^V (n_c, n_c) [m/N] from per-vehicle blocks placed at ``slices``."""
     FV = np.zeros((n_c, n_c))

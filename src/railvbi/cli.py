@@ -55,6 +55,14 @@ def cmd_run(args) -> int:
 
     sc = load_scenario(args.scenario, args.set or ())
     solver = args.solver or sc.solver
+    if args.transport == "zenoh":
+        from railvbi.launch import run_embedded
+
+        if solver != "llm":
+            raise InputError(f"--transport zenoh runs the llm solver only (got solver {solver!r}); "
+                             "the coupled and iterative baselines are in-process")  # fmt: skip
+        return run_embedded(args.scenario, args.set or (), args.out, args.run_id,
+                            args.join_timeout, args.step_timeout)  # fmt: skip
     result = run_scenario(sc, solver, Progress(f"{Path(args.scenario).name} ({solver})"))
     write_results(args.out, result)
     s = result.summary
@@ -84,6 +92,17 @@ def cmd_modes(args) -> int:
         for m in v["modes"]:
             print(f"  {m['frequency_hz']:10.4f} Hz  {m['dominant_dof']}")
     return 0
+
+
+def cmd_service(args) -> int:
+    """railvbi service vehicle|bridge|interface|router [options]."""
+    from railvbi.launch import ServiceError, check_service_args, service_main
+
+    try:
+        check_service_args(args)
+    except ServiceError as exc:
+        raise InputError(str(exc)) from None
+    return service_main(args)
 
 
 def cmd_plot(args) -> int:
@@ -119,6 +138,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a scenario key, e.g. --set run.speed=80 (repeatable)",
     )
+    r.add_argument(
+        "--transport",
+        choices=("inproc", "zenoh"),
+        default="inproc",
+        help="inproc (default): everything in this process; zenoh: one process per "
+        "vehicle, the bridge and the interface on loopback, plus DIR/run.mcap",
+    )
+    r.add_argument("--run-id", help="zenoh: run id (default: random)")
+    r.add_argument("--join-timeout", type=float, default=60.0, help="zenoh: [s] (default 60)")
+    r.add_argument("--step-timeout", type=float, default=10.0, help="zenoh: [s] (default 10)")
     r.set_defaults(func=cmd_run)
 
     m = sub.add_parser("modes", help="natural frequencies of the bridge and the vehicles")
@@ -127,6 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--count", type=int, default=6, help="bridge modes to list (default 6)")
     m.add_argument("--set", action="append", metavar="KEY=VALUE")
     m.set_defaults(func=cmd_modes)
+
+    sv = sub.add_parser("service", help="run one participant process of a distributed run")
+    from railvbi.launch import add_service_args
+
+    add_service_args(sv)
+    sv.set_defaults(func=cmd_service)
 
     pl = sub.add_parser("plot", help="PNG plots of a run's output folder")
     pl.add_argument("dir")

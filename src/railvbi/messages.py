@@ -102,12 +102,13 @@ schema data ``schema_for(SCHEMA_NAME)`` (a serialized FileDescriptorSet), messag
 ``"protobuf"``. Standard readers (``mcap_protobuf.decoder.DecoderFactory``, Foxglove) decode it
 without this module.
 
-Speed: encoding goes through a private twin of the schema in which every ``repeated double`` is a
-``bytes`` field with the same number. A packed ``repeated double`` is on the wire exactly a
-length-delimited field holding the little-endian doubles, so ``ndarray.tobytes()`` gives the same
-bytes as ``field.extend(array.tolist())`` at a small fraction of the cost (a test checks that the
-two encoders agree byte for byte). Decoding uses the standard schema (accepting any valid
-encoding, packed or not) and ``np.array(field)``, which is fast for upb's repeated fields.
+Speed: the codec goes through a private twin of the schema in which every ``repeated double`` is
+a ``bytes`` field with the same number. A packed ``repeated double`` is on the wire exactly a
+length-delimited field holding the little-endian doubles, so ``ndarray.tobytes()`` writes the
+same bytes as ``field.extend(array.tolist())`` and ``np.frombuffer`` reads them back, at a small
+fraction of the cost (tests check both against the standard class byte for byte). Bytes the twin
+cannot represent exactly (an unpacked or split repeated field, which other encoders may legally
+write) are decoded with the standard class instead. Measured costs: benchmarks/bench_messages.py.
 
 Keys: ``Keys(run_id)`` builds every key expression (``railvbi/<run_id>/...``);
 ``schema_name_for_key`` maps a concrete key back to its schema name.
@@ -117,6 +118,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 import operator
 import re
 from collections.abc import Callable, Mapping
@@ -198,7 +200,9 @@ class Message:
     _FIELDS: ClassVar[tuple[tuple[str, str], ...]]  # (name, protobuf type) of the body fields
     _PB_CLASS: ClassVar[type[ProtobufMessage]]  # the standard class (decoding)
     _WIRE_CLASS: ClassVar[type[ProtobufMessage]]  # the bytes twin (encoding)
-    _WIRE_HEADER: ClassVar[type[ProtobufMessage]]
+    _DOUBLES: ClassVar[tuple[str, ...]]  # names of the repeated double fields
+    _REPEATED: ClassVar[frozenset[str]]  # names of all repeated fields
+    _NORMALIZERS: ClassVar[tuple[tuple[str, Callable[[Message, Any], Any]], ...]]  # every field
 
     run_id: str = _pb(1, "string", header=True)
     step: int = _pb(2, "uint64", header=True)
@@ -207,67 +211,64 @@ class Message:
     schema_version: int = _pb(3, "uint32", header=True, default=SCHEMA_VERSION, kw_only=True)
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            proto_type = f.metadata["pb"][1]
+        values = self.__dict__  # frozen: assign through __dict__, as dataclasses does
+        for name, normalize in self._NORMALIZERS:
             try:
-                value = _NORMALIZE[proto_type](self, getattr(self, f.name))
-            except (TypeError, ValueError) as exc:
-                raise type(exc)(f"{type(self).__name__}.{f.name}: {exc}") from None
-            object.__setattr__(self, f.name, value)
+                values[name] = normalize(self, values[name])
+            except TypeError as exc:
+                raise TypeError(f"{type(self).__name__}.{name}: {exc}") from None
+            except ValueError as exc:
+                raise ValueError(f"{type(self).__name__}.{name}: {exc}") from None
 
     def to_bytes(self) -> bytes:
         """The protobuf encoding (deterministic: the same message always gives the same bytes)."""
         cls = type(self)
-        kwargs = {}
-        for name, proto_type in cls._FIELDS:
-            value = getattr(self, name)
-            if proto_type == "repeated double":
-                value = value.tobytes()  # already little-endian float64 (see __post_init__)
-            kwargs[name] = value
+        pb = cls._WIRE_CLASS()
+        h = pb.header
         try:
-            header = cls._WIRE_HEADER(
-                run_id=self.run_id,
-                step=self.step,
-                schema_version=self.schema_version,
-                sender=self.sender,
-                sim_time=self.sim_time,
-            )
-            return cls._WIRE_CLASS(header=header, **kwargs).SerializeToString(deterministic=True)
-        except (TypeError, ValueError) as exc:  # out-of-range integers
+            h.run_id = self.run_id
+            h.step = self.step
+            h.schema_version = self.schema_version
+            h.sender = self.sender
+            h.sim_time = self.sim_time
+            for name, proto_type in cls._FIELDS:
+                value = getattr(self, name)
+                if proto_type == "repeated double":
+                    setattr(pb, name, value.tobytes())  # already little-endian float64 (__post_init__)
+                elif proto_type == "repeated string":
+                    getattr(pb, name).extend(value)
+                else:
+                    setattr(pb, name, value)
+        except (TypeError, ValueError) as exc:  # e.g. an integer out of its field's range
             raise ValueError(f"cannot encode {cls.__name__}: {exc}") from exc
+        return pb.SerializeToString(deterministic=True)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> Self:
-        """Decode bytes written by ``to_bytes`` (or any protobuf encoder) of this message type.
+        """Decode bytes written by ``to_bytes`` (or by any protobuf encoder) of this message type.
 
         Raises MessageError when the bytes do not parse, carry fields this type does not have
         (usually another message type), have no header, or have another schema version.
+        The arrays of the result are read-only (views of immutable bytes).
         """
+        msg = _decode_fast(cls, data)
+        if msg is not None:
+            return msg
+        # The standard class decodes any valid encoding (packed or not, fields split or repeated).
         try:
             pb = cls._PB_CLASS.FromString(data)
         except (DecodeError, TypeError) as exc:
-            raise MessageError(f"{cls.SCHEMA_NAME}: undecodable bytes ({_describe(data)}): {exc}") from None
-        if not pb.HasField("header"):
-            raise MessageError(f"{cls.SCHEMA_NAME}: no header ({_describe(data)}; not a railvbi message?)")
-        h = pb.header
-        if len(unknown_fields.UnknownFieldSet(pb)) or len(unknown_fields.UnknownFieldSet(h)):
             raise MessageError(
-                f"{cls.SCHEMA_NAME}: fields this type does not have ({_describe(data)}; another message type?)"
-            )
-        if h.schema_version != SCHEMA_VERSION:
+                f"{cls.SCHEMA_NAME}: undecodable bytes ({_describe(data)}): {exc}"
+            ) from None
+        if _has_unknown_fields(pb):
             raise MessageError(
-                f"{cls.SCHEMA_NAME}: schema_version {h.schema_version}, expected {SCHEMA_VERSION}"
-                f" (sender {h.sender!r}, step {h.step})"
+                f"{cls.SCHEMA_NAME}: fields this type does not have"
+                f" ({_describe(data)}; another message type?)"
             )
+        header = _check_header(cls, pb, data)
         try:
-            return cls(
-                h.run_id,
-                h.step,
-                h.sender,
-                h.sim_time,
-                *[getattr(pb, name) for name, _ in cls._FIELDS],
-                schema_version=h.schema_version,
-            )
+            return cls(**header, **{name: getattr(pb, name) for name, _ in cls._FIELDS})
         except (TypeError, ValueError) as exc:  # e.g. an enum value this version does not know
             raise MessageError(f"{cls.SCHEMA_NAME}: {exc}") from None
 
@@ -280,11 +281,68 @@ class Message:
         return hash((type(self), self.to_bytes()))
 
 
-def _describe(data: object) -> str:
+def _decode_fast(cls: type[Message], data: bytes) -> Any:
+    """Decode with the bytes twin of `cls`, or None if the twin cannot represent `data` exactly.
+
+    It can when nothing is left over (no unknown fields, which is where an unpacked repeated
+    double would land, and no field given twice: ByteSize equals the input) and every repeated
+    double holds whole doubles. ``to_bytes`` and standard encoders always write such bytes.
+    """
     try:
-        return f"{len(data)} bytes"  # type: ignore[arg-type]
-    except TypeError:
-        return type(data).__name__
+        pb = cls._WIRE_CLASS.FromString(data)
+    except (DecodeError, TypeError):
+        return None
+    if _has_unknown_fields(pb) or pb.ByteSize() != len(data):
+        return None
+    values = _check_header(cls, pb, data)
+    for name, proto_type in cls._FIELDS:
+        value = getattr(pb, name)
+        if proto_type == "repeated double":
+            if len(value) % 8:
+                return None
+            value = np.frombuffer(value, _F64)  # read-only: `value` is immutable bytes
+        elif proto_type == "repeated string":
+            value = tuple(value)
+        elif proto_type == "Kind":
+            try:
+                value = cls.Kind(value)  # type: ignore[attr-defined]
+            except ValueError as exc:
+                raise MessageError(f"{cls.SCHEMA_NAME}: {exc}") from None
+        values[name] = value
+    msg = object.__new__(cls)  # the values are already what __post_init__ would make of them
+    msg.__dict__.update(values)
+    return msg
+
+
+def _check_header(cls: type[Message], pb: Any, data: bytes) -> dict[str, Any]:
+    """The header fields of a parsed message; MessageError if it has none or another version."""
+    if not pb.HasField("header"):
+        raise MessageError(f"{cls.SCHEMA_NAME}: no header ({_describe(data)}; not a railvbi message?)")
+    h = pb.header
+    if h.schema_version != SCHEMA_VERSION:
+        raise MessageError(
+            f"{cls.SCHEMA_NAME}: schema_version {h.schema_version}, expected {SCHEMA_VERSION}"
+            f" (sender {h.sender!r}, step {h.step})"
+        )
+    return {
+        "run_id": h.run_id,
+        "step": h.step,
+        "sender": h.sender,
+        "sim_time": h.sim_time,
+        "schema_version": h.schema_version,
+    }
+
+
+def _has_unknown_fields(pb: ProtobufMessage) -> bool:
+    return bool(
+        len(unknown_fields.UnknownFieldSet(pb)) or len(unknown_fields.UnknownFieldSet(pb.header))
+    )
+
+
+def _describe(data: object) -> str:
+    if isinstance(data, bytes | bytearray | memoryview):
+        return f"{len(data)} bytes"
+    return f"a {type(data).__name__}, not bytes"
 
 
 def _as_doubles(msg: Message, value: Any) -> np.ndarray:
@@ -480,7 +538,9 @@ _BY_NAME: dict[str, type[Message]] = {cls.SCHEMA_NAME: cls for cls in MESSAGE_TY
 
 def _fields(cls: type[Message], *, header: bool) -> list[tuple[str, int, str]]:
     """(name, number, protobuf type) of the Header fields or the body fields of `cls`, by number."""
-    out = [(f.name, *f.metadata["pb"][:2]) for f in dataclasses.fields(cls) if f.metadata["pb"][2] == header]
+    out = [
+        (f.name, *f.metadata["pb"][:2]) for f in dataclasses.fields(cls) if f.metadata["pb"][2] == header
+    ]
     return sorted(out, key=lambda item: item[1])
 
 
@@ -515,20 +575,31 @@ def _message_classes(fdp: descriptor_pb2.FileDescriptorProto) -> dict[str, type[
     pool = descriptor_pool.DescriptorPool()  # private: never clashes with other protobuf users
     pool.Add(fdp)
     names = ["Header", *(cls.__name__ for cls in MESSAGE_TYPES)]
-    return {n: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"{PACKAGE}.{n}")) for n in names}
+    return {
+        n: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"{PACKAGE}.{n}")) for n in names
+    }
+
+
+def _bind(classes: dict[str, type[ProtobufMessage]], wire: dict[str, type[ProtobufMessage]]) -> None:
+    """Give each message type its field plan, its standard class and its bytes twin."""
+    for cls in MESSAGE_TYPES:
+        assert cls.SCHEMA_NAME == f"{PACKAGE}.{cls.__name__}", cls
+        cls._FIELDS = tuple((name, proto_type) for name, _, proto_type in _fields(cls, header=False))
+        cls._DOUBLES = tuple(name for name, t in cls._FIELDS if t == "repeated double")
+        cls._REPEATED = frozenset(name for name, t in cls._FIELDS if t.startswith("repeated "))
+        cls._NORMALIZERS = tuple(
+            (f.name, _NORMALIZE[f.metadata["pb"][1]]) for f in dataclasses.fields(cls)
+        )
+        cls._PB_CLASS = classes[cls.__name__]
+        cls._WIRE_CLASS = wire[cls.__name__]
 
 
 _FILE = _file_descriptor(doubles_as_bytes=False)
-_FILE_DESCRIPTOR_SET = descriptor_pb2.FileDescriptorSet(file=[_FILE]).SerializeToString(deterministic=True)
+_FILE_DESCRIPTOR_SET = descriptor_pb2.FileDescriptorSet(file=[_FILE]).SerializeToString(
+    deterministic=True
+)
 _PB = _message_classes(_FILE)
-_WIRE = _message_classes(_file_descriptor(doubles_as_bytes=True))
-for _cls in MESSAGE_TYPES:
-    assert _cls.SCHEMA_NAME == f"{PACKAGE}.{_cls.__name__}", _cls
-    _cls._FIELDS = tuple((name, proto_type) for name, _, proto_type in _fields(_cls, header=False))
-    _cls._PB_CLASS = _PB[_cls.__name__]
-    _cls._WIRE_CLASS = _WIRE[_cls.__name__]
-    _cls._WIRE_HEADER = _WIRE["Header"]
-del _cls
+_bind(_PB, _message_classes(_file_descriptor(doubles_as_bytes=True)))
 
 
 def schema_for(schema_name: str) -> bytes:
@@ -542,8 +613,14 @@ def schema_for(schema_name: str) -> bytes:
 
 
 def protobuf_class(schema_name: str) -> type[ProtobufMessage]:
-    """The standard protobuf message class of `schema_name` (e.g. for tools that want raw protobuf)."""
-    return _BY_NAME[schema_name]._PB_CLASS if schema_name in _BY_NAME else _PB[schema_name.rpartition(".")[2]]
+    """The standard protobuf class of `schema_name` ("railvbi.v1.Header" too), for tools and benchmarks.
+
+    KeyError for an unknown name.
+    """
+    package, _, name = schema_name.rpartition(".")
+    if package != PACKAGE or name not in _PB:
+        raise KeyError(f"{schema_name!r} is not a railvbi schema")
+    return _PB[name]
 
 
 def decode(schema_name: str, data: bytes) -> Message:
@@ -600,17 +677,16 @@ def validate(
         raise MessageError(f"{where}: run_id {msg.run_id!r}, expected {run_id!r}")
     if step is not None and msg.step != step:
         raise MessageError(f"{where}: step {msg.step}, expected {step}")
-    types = dict(cls._FIELDS)
     for name, n in (lengths or {}).items():
-        if not types.get(name, "").startswith("repeated "):
+        if name not in cls._REPEATED:
             raise ValueError(f"{cls.__name__} has no repeated field {name!r}")
         if len(getattr(msg, name)) != n:
             raise MessageError(f"{where}: {name} has {len(getattr(msg, name))} values, expected {n}")
-    if not np.isfinite(msg.sim_time):
+    if not math.isfinite(msg.sim_time):
         raise MessageError(f"{where}: sim_time is {msg.sim_time}")
-    arrays = [(name, getattr(msg, name)) for name, t in cls._FIELDS if t == "repeated double"]
-    if arrays and not np.isfinite(np.concatenate([a for _, a in arrays])).all():
-        for name, a in arrays:
+    arrays = [getattr(msg, name) for name in cls._DOUBLES]
+    if arrays and not np.isfinite(np.concatenate(arrays)).all():
+        for name, a in zip(cls._DOUBLES, arrays, strict=True):
             bad = np.flatnonzero(~np.isfinite(a))
             if bad.size:
                 raise MessageError(f"{where}: {name}[{bad[0]}] is {a[bad[0]]}")
@@ -648,9 +724,7 @@ _KEY_RE = [
 
 def _check_chunk(what: str, value: object) -> str:
     if not isinstance(value, str) or not re.fullmatch(_CHUNK, value):
-        raise ValueError(
-            f"{what} must be 1 to 64 characters from A-Z a-z 0-9 _ . - (got {value!r})"
-        )
+        raise ValueError(f"{what} must be 1 to 64 characters from A-Z a-z 0-9 _ . - (got {value!r})")
     return value
 
 

@@ -95,9 +95,7 @@ class ZenohTransport:
 
     def publisher(self, key: str) -> _Pub:
         """A reliable, blocking publisher on ``key``."""
-        pub = _Pub(
-            self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-        )
+        pub = _Pub(self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK))
         self._handles.append(pub)
         return pub
 

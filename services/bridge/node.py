@@ -1,0 +1,56 @@
+"""The bridge service: the bridge subsystem as a participant of a distributed run.
+
+A thin adapter: the transport and the protocol come from :mod:`railvbi.participant`, the numbers
+from :class:`railvbi.bridge.solver.BridgeSolver`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from railvbi.messages import BridgeData, JoinReply, Solution, Start
+from railvbi.participant import Participant
+
+from .solver import BridgeSolver
+
+
+class BridgeNode(Participant):
+    """Participant for the bridge."""
+
+    role = "bridge"
+
+    def setup(self, reply: JoinReply) -> None:
+        """Build the bridge model and solver from the scenario."""
+        sc = self.scenario
+        train = sc.build_train()
+        self.solver = BridgeSolver(sc.build_bridge(), sc.integrator_params, train.contact_x0,
+                                   sc.run["speed"], train.load_x0, train.load_forces,
+                                   [m.x for m in sc.monitors])  # fmt: skip
+        self.dt = sc.run["dt"]
+
+    @property
+    def data_key(self) -> str:
+        """railvbi/<run>/bridge/data."""
+        return self.keys.bridge_data
+
+    def initialize(self, start: Start) -> BridgeData:
+        """The bridge at rest; step-0 message with the monitors."""
+        self.solver.initialize()
+        return self._message(0, np.zeros(0), np.zeros(0))
+
+    def data(self, step: int) -> BridgeData:
+        """d^B and F^B for ``step`` (none after the last step) and the monitors at ``step - 1``."""
+        if step > self.n_steps:
+            return self._message(step, np.zeros(0), np.zeros(0))
+        d, F = self.solver.predict(step)
+        return self._message(step, d, F.ravel())
+
+    def advance(self, solution: Solution) -> None:
+        """Back-substitute every contact force (the bridge receives -lam)."""
+        self.solver.advance(solution.lam)
+
+    def _message(self, step, d, flexibility) -> BridgeData:
+        uz, az = self.solver.monitors()
+        return BridgeData(run_id=self.run_id, step=step, sender=self.name,
+                          sim_time=max(step - 1, 0) * self.dt, d=d, flexibility=flexibility,
+                          uz=uz, az=az)  # fmt: skip

@@ -1,0 +1,54 @@
+"""The vehicle service: one vehicle subsystem as a participant of a distributed run.
+
+A thin adapter: the transport and the protocol come from :mod:`railvbi.participant`, the numbers
+from :class:`railvbi.vehicle.solver.VehicleSolver`. The process need not know which vehicle of the
+train it is: the interface assigns a slot when it joins.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from railvbi.messages import JoinReply, Solution, Start, VehicleData
+from railvbi.participant import Participant
+
+from .solver import VehicleSolver
+
+
+class VehicleNode(Participant):
+    """Participant for the vehicle in slot ``self.slot`` (its index in the train)."""
+
+    role = "vehicle"
+
+    def setup(self, reply: JoinReply) -> None:
+        """Build the vehicle of the given slot from the scenario."""
+        train = self.scenario.build_train()
+        self.contacts = train.slices[self.slot]
+        self.solver = VehicleSolver(train.vehicles[self.slot].model, self.scenario.integrator_params)
+        self.dt = self.scenario.run["dt"]
+
+    @property
+    def data_key(self) -> str:
+        """railvbi/<run>/vehicle/<slot>/data."""
+        return self.keys.vehicle_data(self.slot)
+
+    def initialize(self, start: Start) -> VehicleData:
+        """Static equilibrium on the rail under the wheels; step-0 message with F^V and lam0."""
+        s = self.contacts
+        self.lam0 = self.solver.initialize(start.r0[s], start.rate[s], start.accel[s])
+        return self._message(0, np.zeros(0), self.solver.flexibility.ravel(), self.lam0)
+
+    def data(self, step: int) -> VehicleData:
+        """d^V for ``step`` (none after the last step) and the state at ``step - 1``."""
+        d = self.solver.predict(step) if step <= self.n_steps else np.zeros(0)
+        return self._message(step, d, np.zeros(0), np.zeros(0))
+
+    def advance(self, solution: Solution) -> None:
+        """Back-substitute this vehicle's contact forces."""
+        self.solver.advance(solution.lam[self.contacts])
+
+    def _message(self, step, d, flexibility, lam) -> VehicleData:
+        st = self.solver.state
+        return VehicleData(run_id=self.run_id, step=step, sender=self.name,
+                           sim_time=max(step - 1, 0) * self.dt, slot=self.slot, d=d,
+                           flexibility=flexibility, u=self.solver.u, a=st.a, lam=lam)  # fmt: skip

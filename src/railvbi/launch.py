@@ -1,0 +1,391 @@
+"""Processes: ``railvbi service vehicle|bridge|interface|router`` and the embedded launcher behind
+``railvbi run --transport zenoh``.
+
+Each service is one Zenoh session with ``--mode``, ``--connect``, ``--listen`` and ``--config``,
+so the same processes run on one machine, across hosts and in containers. The embedded launcher
+starts the interface (listening on a free loopback port), the bridge and one process per vehicle
+(connecting to it, peer mode, scouting off) and supervises them: if one fails, the others are
+stopped, by PID, within seconds.
+
+Exit status of every service: 0 finished; 1 the run failed (a participant lost, a timeout, an
+abort); 2 bad input (scenario, options) or refused by the interface; 130 interrupted (SIGINT or
+SIGTERM).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+from railvbi import __version__
+from railvbi.messages import Keys, schema_for, schema_name_for_key
+from railvbi.participant import Refused, RunFailed, Timeouts
+from railvbi.scenario import ScenarioError, load_scenario
+
+
+class ServiceError(Exception):
+    """A service could not start (bad options); exit status 2."""
+
+
+# ---------------------------------------------------------------------------------------------
+# recording
+
+
+class RunRecorder:
+    """Records every message of a run into ``run.mcap``: topic = key, schema from the key,
+    log time = simulation time of the message's step."""
+
+    def __init__(self, path: Path, scenario, run_id: str, scenario_text: str, overrides):
+        from railvbi.recording import Recorder
+
+        self.dt = scenario.run["dt"]
+        meta = {"run_id": run_id, "scenario_sha256": scenario.digest(),
+                "scenario_file": Path(scenario.path).name, "railvbi_version": __version__,
+                "overrides": "\n".join(overrides), "transport": "zenoh", "solver": "llm"}  # fmt: skip
+        self.recorder = Recorder(path, metadata=meta,
+                                 attachments={"scenario.toml": scenario_text.encode()})  # fmt: skip
+        self._lock = threading.Lock()
+
+    def record(self, key: str, payload: bytes, step: int) -> None:
+        """Write one message (registering its channel on first use)."""
+        name = schema_name_for_key(key)
+        self.recorder.register(key, name, schema_for(name))
+        self.recorder.write(key, payload, int(round(step * self.dt * 1e9)))
+
+    def flush(self) -> None:
+        """Make the messages so far durable (one chunk per step)."""
+        self.recorder.flush()
+
+    def close(self) -> None:
+        """Finalize the file (summary and index)."""
+        self.recorder.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# services
+
+
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM behaves like Ctrl-C (KeyboardInterrupt in the main thread) so cleanup runs."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
+
+
+_QUIET = False
+
+
+def _log(text: str) -> None:
+    if not _QUIET:
+        print(text, file=sys.stderr, flush=True)
+
+
+def _transport(args):
+    from railvbi.zenoh_transport import TransportError, ZenohTransport, make_config
+
+    try:
+        return ZenohTransport(make_config(args.mode, args.connect or (), args.listen or (),
+                                          args.config))  # fmt: skip
+    except TransportError as exc:
+        raise ServiceError(str(exc)) from None
+
+
+def _timeouts(args) -> Timeouts:
+    return Timeouts(join=args.join_timeout, step=args.step_timeout)
+
+
+def _scenario(args):
+    sc = load_scenario(args.scenario, args.set or ())
+    return sc, (args.run_id or default_run_id(sc))
+
+
+def default_run_id(scenario) -> str:
+    """Run id when none is given: derived from the scenario hash, so that every process started
+    with the same scenario and options agrees on it."""
+    return f"sc-{scenario.digest()[:12]}"
+
+
+def service_main(args) -> int:
+    """Entry point of ``railvbi service ROLE``; returns the exit status."""
+    global _QUIET
+    _QUIET = args.quiet
+    _interrupt_on_sigterm()
+    try:
+        if args.role == "router":
+            return _router(args)
+        sc, run_id = _scenario(args)
+        Keys(run_id)  # validates the run id
+    except (ScenarioError, ServiceError, ValueError) as exc:
+        _log(f"railvbi service {args.role}: error: {exc}")
+        return 2
+    transport = None
+    try:
+        transport = _transport(args)
+        if args.role == "interface":
+            return _interface(args, sc, run_id, transport)
+        return _participants(args, sc, run_id, transport)
+    except ServiceError as exc:
+        _log(f"railvbi service {args.role}: error: {exc}")
+        return 2
+    except Refused as exc:
+        _log(f"railvbi service {args.role}: {exc}")
+        return 2
+    except RunFailed as exc:
+        _log(f"railvbi service {args.role}: run failed: {exc}")
+        return 1
+    except KeyboardInterrupt:
+        _log(f"railvbi service {args.role}: interrupted")
+        return 130
+    finally:
+        if transport is not None:
+            transport.close()
+
+
+def _participants(args, sc, run_id, transport) -> int:
+    from railvbi.bridge.node import BridgeNode
+    from railvbi.vehicle.node import VehicleNode
+
+    if args.role == "bridge":
+        nodes = [BridgeNode(transport, sc, run_id, timeouts=_timeouts(args), log=_log)]
+    else:
+        count = max(1, args.count)
+        slots = [args.slot + i if args.slot >= 0 else -1 for i in range(count)]
+        nodes = [VehicleNode(transport, sc, run_id, slot, _timeouts(args), _log) for slot in slots]
+    if len(nodes) == 1:
+        nodes[0].run()
+        return 0
+    errors: list[BaseException] = []
+
+    def target(node):
+        try:
+            node.run()
+        except BaseException as exc:  # reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=target, args=(n,), daemon=True) for n in nodes]
+    for th in threads:
+        th.start()
+    for th in threads:
+        while th.is_alive():
+            th.join(timeout=0.2)
+    if errors:
+        raise errors[0]
+    return 0
+
+
+def _interface(args, sc, run_id, transport) -> int:
+    from railvbi.cli import Progress
+    from railvbi.interface.node import InterfaceNode
+    from railvbi.runner import write_results
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    recorder = RunRecorder(out / "run.mcap", sc, run_id, Path(args.scenario).read_text(),
+                           args.set or ())  # fmt: skip
+    progress = None if args.quiet and not args.progress else Progress(
+        f"{Path(args.scenario).name} (zenoh)")  # fmt: skip
+    node = InterfaceNode(transport, sc, run_id, recorder, _timeouts(args), progress, _log)
+    try:
+        result = node.run()
+    except KeyboardInterrupt:
+        node._abort("interface interrupted (SIGINT/SIGTERM)", "interface")
+        raise
+    finally:
+        recorder.close()
+    write_results(out, result)
+    return 0
+
+
+def _router(args) -> int:
+    from railvbi.zenoh_transport import TransportError, open_router
+
+    listen = args.listen or ["tcp/127.0.0.1:7447"]
+    try:
+        session = open_router(listen, args.config)
+    except TransportError as exc:
+        _log(f"railvbi service router: error: {exc}")
+        return 2
+    _log(f"railvbi service router: listening on {', '.join(listen)}")
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        session.close()
+
+
+def add_service_args(p) -> None:
+    """Options of ``railvbi service``."""
+    p.add_argument("role", choices=("vehicle", "bridge", "interface", "router"))
+    p.add_argument("--scenario", help="scenario file (TOML); every process of a run uses the same")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="scenario override")
+    p.add_argument("--run-id", help="run id (key prefix); default: from the scenario hash")
+    p.add_argument("--mode", choices=("peer", "client"), default="peer", help="Zenoh mode")
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    p.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on (repeatable)"
+    )
+    p.add_argument("--config", help="Zenoh config file (JSON5); the options above override it")
+    p.add_argument("--join-timeout", type=float, default=60.0, help="[s] (default 60)")
+    p.add_argument("--step-timeout", type=float, default=10.0, help="[s] (default 10)")
+    p.add_argument(
+        "--slot",
+        type=int,
+        default=-1,
+        help="vehicle: the slot (train index) to claim; default: any free one",
+    )
+    p.add_argument(
+        "--count",
+        type=int,
+        default=1,
+        help="vehicle: host this many vehicles in this process (default 1)",
+    )
+    p.add_argument("--out", help="interface: output folder (histories.csv, summary.json, run.mcap)")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="only errors on stderr (no join/finish lines, no progress bar)",
+    )
+    p.add_argument(
+        "--progress",
+        action="store_true",
+        help="interface: a progress bar on a terminal even with --quiet",
+    )
+
+
+def check_service_args(args) -> None:
+    """Usage errors of ``railvbi service`` (raises ServiceError)."""
+    if args.role != "router" and not args.scenario:
+        raise ServiceError(f"service {args.role} needs --scenario")
+    if args.role == "interface" and not args.out:
+        raise ServiceError("service interface needs --out")
+    for name in ("join_timeout", "step_timeout"):
+        if not getattr(args, name) > 0:
+            raise ServiceError(f"--{name.replace('_', '-')} must be > 0")
+
+
+# ---------------------------------------------------------------------------------------------
+# the embedded launcher
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def service_command(role: str, scenario: str, overrides, run_id: str, endpoint: str,
+                    extra=()) -> list[str]:  # fmt: skip
+    """The command line of one service process of an embedded run."""
+    cmd = [sys.executable, "-m", "railvbi.cli", "service", role, "--scenario", str(scenario),
+           "--run-id", run_id]  # fmt: skip
+    for o in overrides:
+        cmd += ["--set", o]
+    cmd += ["--listen", endpoint] if role == "interface" else ["--connect", endpoint]
+    return cmd + list(extra)
+
+
+def run_embedded(scenario_path, overrides, out_dir, run_id: str | None = None,
+                 join_timeout: float = 60.0, step_timeout: float = 10.0,
+                 order_seed: int | None = None) -> int:  # fmt: skip
+    """``railvbi run --transport zenoh``: every participant in its own process on loopback.
+
+    Returns the exit status (that of the interface, or of the first participant that failed).
+    """
+    from railvbi.distributed import participant_count
+
+    sc = load_scenario(scenario_path, overrides)
+    run_id = run_id or f"run-{uuid.uuid4().hex[:10]}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    timeouts = ["--join-timeout", str(join_timeout), "--step-timeout", str(step_timeout),
+                "--quiet"]  # fmt: skip
+    cmds = [
+        (
+            "interface",
+            service_command(
+                "interface",
+                scenario_path,
+                overrides,
+                run_id,
+                endpoint,
+                ["--out", str(out_dir), *timeouts, "--progress"],
+            ),
+        )
+    ]
+    cmds.append(("bridge", service_command("bridge", scenario_path, overrides, run_id, endpoint,
+                                           timeouts)))  # fmt: skip
+    for i in range(participant_count(sc)):
+        cmds.append(
+            (
+                f"vehicle process {i}",
+                service_command("vehicle", scenario_path, overrides, run_id, endpoint, timeouts),
+            )
+        )
+    if order_seed is not None:
+        import random
+
+        random.Random(order_seed).shuffle(cmds)
+    procs: list[tuple[str, subprocess.Popen]] = []
+    try:
+        for name, cmd in cmds:
+            procs.append((name, subprocess.Popen(cmd, stdin=subprocess.DEVNULL)))
+        return supervise(procs, grace=step_timeout + 5.0)
+    except KeyboardInterrupt:
+        stop_all(procs, signal.SIGINT)
+        return 130
+    finally:
+        stop_all(procs, signal.SIGTERM)
+
+
+def supervise(procs, grace: float) -> int:
+    """Wait for every process; once one fails, give the rest ``grace`` seconds, then stop them.
+
+    The interface's status is the run's status unless a participant failed first.
+    """
+    failed_at = None
+    first_failure = 0
+    while True:
+        running = [(n, p) for n, p in procs if p.poll() is None]
+        for _name, p in procs:
+            if p.returncode not in (None, 0) and failed_at is None:
+                failed_at, first_failure = time.monotonic(), p.returncode
+        if not running:
+            break
+        if failed_at is not None and time.monotonic() - failed_at > grace:
+            stop_all(procs, signal.SIGTERM)
+            break
+        time.sleep(0.05)
+    iface = next(p for n, p in procs if n == "interface")
+    if iface.returncode == 0 and first_failure == 0:
+        return 0
+    return iface.returncode if iface.returncode not in (None, 0) else (first_failure or 1)
+
+
+def stop_all(procs, sig, wait: float = 5.0) -> None:
+    """Signal every still-running process by PID; kill what has not exited after ``wait`` s."""
+    for _, p in procs:
+        if p.poll() is None:
+            try:
+                os.kill(p.pid, sig)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + wait
+    for _, p in procs:
+        try:
+            p.wait(timeout=max(deadline - time.monotonic(), 0.01))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=5.0)

@@ -1,0 +1,591 @@
+"""Wire messages (railvbi.messages): round trips, golden bytes, validation, keys, MCAP decoding.
+
+The golden files tests/reference/messages/<SchemaName>-v1.bin hold the encoding of EXAMPLES
+below. They were written once with
+
+    python tests/unit/test_messages.py --regenerate
+
+and are committed, so any change of the wire format makes test_golden_* fail. Regenerate them
+only together with a SCHEMA_VERSION bump (or a deliberate, reviewed wire change).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import struct
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+from railvbi import messages
+from railvbi.messages import (
+    MESSAGE_TYPES,
+    SCHEMA_VERSION,
+    BridgeData,
+    Control,
+    Join,
+    JoinReply,
+    Keys,
+    Message,
+    MessageError,
+    Solution,
+    Start,
+    VehicleData,
+    decode,
+    protobuf_class,
+    schema_for,
+    schema_name_for_key,
+    validate,
+)
+
+GOLDEN = Path(__file__).resolve().parents[1] / "reference" / "messages"
+RUN = "golden-run"
+
+# Finite doubles that are easy to lose on the way: signed zero, the smallest subnormal, the
+# smallest normal, the largest double, values that are not exact in decimal.
+SPECIAL = [0.0, -0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, -1.0 / 3.0, 0.1, -2.5e-7]
+
+
+def _ramp(n: int, scale: float) -> list[float]:
+    """n distinct values from exact arithmetic only (no libm), so the same on every machine."""
+    return [(k - n / 2) * scale / 7.0 for k in range(n)]
+
+
+def _examples() -> dict[str, Message]:
+    """One fixed message of each type: the content of the golden files."""
+    head = dict(run_id=RUN, step=7, sim_time=0.007)
+    examples: list[Message] = [
+        Join(
+            **head, sender="4f1c2a9e", role="vehicle", instance_id="4f1c2a9e",
+            scenario_sha256="0123456789abcdef" * 4, requested_slot=-1, software_version="0.1.0",
+        ),
+        JoinReply(
+            **head, sender="interface", instance_id="4f1c2a9e", accepted=True, reason="", slot=2,
+            participant="vehicle-2",
+        ),
+        Start(
+            **head, sender="interface", participants=("bridge", "vehicle-0", "vehicle-1"),
+            n_steps=2**40 + 1, r0=_ramp(8, 1e-3), rate=_ramp(8, 1e-2), accel=SPECIAL,
+        ),
+        VehicleData(
+            **head, sender="vehicle-2", slot=2, d=[0.1, -0.0, 5e-324, -2.5e-7],
+            flexibility=_ramp(16, 1e-9), u=_ramp(10, 1e-2), a=_ramp(10, 3.0), lam=_ramp(4, 7e4),
+        ),
+        BridgeData(
+            **head, sender="bridge", d=SPECIAL, flexibility=_ramp(64, 1e-10), uz=_ramp(3, 1e-3),
+            az=[-0.0, 0.25, -1e-300],
+        ),
+        Solution(**head, sender="interface", lam=_ramp(8, 6e4), uf=_ramp(8, 1e-4)),
+        Control(
+            **head, sender="interface", kind=Control.Kind.ABORT, reason="vehicle-1 lost (no liveliness)",
+            lost_participant="vehicle-1",
+        ),
+    ]  # fmt: skip
+    return {msg.SCHEMA_NAME: msg for msg in examples}
+
+
+EXAMPLES = _examples()
+NAMES = list(EXAMPLES)
+
+
+def golden_path(schema_name: str) -> Path:
+    return GOLDEN / f"{schema_name}-v{SCHEMA_VERSION}.bin"
+
+
+def regenerate() -> None:
+    """Write the golden files from EXAMPLES (run once; see the module docstring)."""
+    GOLDEN.mkdir(parents=True, exist_ok=True)
+    for name, msg in EXAMPLES.items():
+        golden_path(name).write_bytes(msg.to_bytes())
+        print(f"wrote {golden_path(name)}")
+
+
+def field_values(msg: Message) -> dict[str, object]:
+    """Every field of `msg`, arrays as (dtype, shape, raw bytes): equal means bitwise equal."""
+    out: dict[str, object] = {}
+    for f in dataclasses.fields(msg):
+        value = getattr(msg, f.name)
+        if isinstance(value, np.ndarray):
+            value = (value.dtype.str, value.shape, value.tobytes())
+        elif isinstance(value, float):
+            value = struct.pack("<d", value)
+        out[f.name] = value
+    return out
+
+
+def standard_encode(msg: Message, pb_class=None) -> bytes:
+    """The usual protobuf way: the standard class, field.extend(array.tolist()) for arrays."""
+    pb = (pb_class or protobuf_class(msg.SCHEMA_NAME))()
+    h = pb.header
+    h.run_id, h.step, h.schema_version = msg.run_id, msg.step, msg.schema_version
+    h.sender, h.sim_time = msg.sender, msg.sim_time
+    body = {f.name for f in dataclasses.fields(msg)} - {
+        "run_id",
+        "step",
+        "sender",
+        "sim_time",
+        "schema_version",
+    }
+    for name in body:
+        value = getattr(msg, name)
+        if isinstance(value, np.ndarray):
+            getattr(pb, name).extend(value.tolist())
+        elif isinstance(value, tuple):
+            getattr(pb, name).extend(value)
+        else:
+            setattr(pb, name, value)
+    return pb.SerializeToString(deterministic=True)
+
+
+def with_arrays(msg: Message, values: list[float]) -> Message:
+    """`msg` with every repeated double field replaced by `values`."""
+    arrays = {
+        f.name: values for f in dataclasses.fields(msg) if isinstance(getattr(msg, f.name), np.ndarray)
+    }
+    return dataclasses.replace(msg, **arrays)
+
+
+# --- round trips -------------------------------------------------------------------------------------
+
+NASTY = [
+    *SPECIAL,
+    float("nan"),
+    struct.unpack("<d", struct.pack("<Q", 0x7FF8_0000_0000_0123))[0],  # NaN with a payload
+    struct.unpack("<d", struct.pack("<Q", 0xFFF0_0000_0000_0001))[0],  # signalling NaN, sign set
+    float("inf"),
+    -float("inf"),
+    -5e-324,
+]
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("arrays", ["example", "nasty", "empty"])
+def test_round_trip_is_bitwise_exact(name, arrays):
+    """from_bytes(to_bytes(m)) has every field of m, arrays bit for bit (NaN payloads, -0.0 too)."""
+    msg = EXAMPLES[name]
+    if arrays == "nasty":
+        msg = with_arrays(msg, NASTY)
+    elif arrays == "empty":
+        msg = with_arrays(msg, [])
+    back = type(msg).from_bytes(msg.to_bytes())
+    assert type(back) is type(msg)
+    assert field_values(back) == field_values(msg)
+    assert back == msg
+    assert decode(name, msg.to_bytes()) == msg
+    for f in dataclasses.fields(back):
+        value = getattr(back, f.name)
+        if isinstance(value, np.ndarray):
+            assert value.dtype == np.float64 and value.ndim == 1 and not value.flags.writeable
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_encoding_is_the_standard_protobuf_encoding(name):
+    """The fast encoder writes exactly what field.extend(array.tolist()) on the standard class writes,
+    and the standard class reads it back to the same values."""
+    msg = with_arrays(EXAMPLES[name], NASTY)
+    data = msg.to_bytes()
+    assert data == standard_encode(msg)
+    pb = protobuf_class(name).FromString(data)
+    for f in dataclasses.fields(msg):
+        value = getattr(msg, f.name)
+        if isinstance(value, np.ndarray):
+            assert np.array(getattr(pb, f.name), dtype=np.float64).tobytes() == value.tobytes()
+
+
+def _unpacked_class(name: str):
+    """The standard schema with [packed = false] on every repeated double: another legal encoder."""
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema_for(name))
+    for mp in fds.file[0].message_type:
+        for fd in mp.field:
+            if fd.label == fd.LABEL_REPEATED and fd.type == fd.TYPE_DOUBLE:
+                fd.options.packed = False
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(fds.file[0])
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+@pytest.mark.parametrize("name", ["railvbi.v1.Start", "railvbi.v1.VehicleData", "railvbi.v1.BridgeData"])
+def test_other_legal_encodings_decode_to_the_same_message(name):
+    """Unpacked repeated doubles, and a repeated field split over two records, decode correctly."""
+    msg = with_arrays(EXAMPLES[name], NASTY)
+    assert messages._decode_fast(type(msg), msg.to_bytes()) == msg  # the fast path takes our bytes
+    unpacked = standard_encode(msg, _unpacked_class(name))
+    assert unpacked != msg.to_bytes()
+    assert messages._decode_fast(type(msg), unpacked) is None  # ... but not these
+    assert type(msg).from_bytes(unpacked) == msg
+
+    # a second record of the same repeated field appends to it (protobuf merge semantics)
+    pb = protobuf_class(name)()
+    doubles = [f.name for f in dataclasses.fields(msg) if isinstance(getattr(msg, f.name), np.ndarray)]
+    getattr(pb, doubles[0]).extend([1.5, -0.0])
+    split = msg.to_bytes() + pb.SerializeToString()
+    expected = dataclasses.replace(msg, **{doubles[0]: [*getattr(msg, doubles[0]).tolist(), 1.5, -0.0]})
+    assert type(msg).from_bytes(split) == expected
+
+
+# --- golden bytes ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_golden_bytes_are_reproduced(name):
+    """Encoding the example gives the committed bytes exactly (a wire change fails here)."""
+    path = golden_path(name)
+    assert path.is_file(), f"{path} missing: see tests/reference/messages/README.md"
+    assert EXAMPLES[name].to_bytes() == path.read_bytes()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_golden_bytes_decode_to_the_example(name):
+    back = decode(name, golden_path(name).read_bytes())
+    assert field_values(back) == field_values(EXAMPLES[name])
+    validate(back, run_id=RUN, step=7)
+
+
+def test_every_message_type_has_an_example():
+    assert sorted(NAMES) == sorted(cls.SCHEMA_NAME for cls in MESSAGE_TYPES)
+
+
+# --- validation --------------------------------------------------------------------------------------
+
+VD = EXAMPLES["railvbi.v1.VehicleData"]
+BD = EXAMPLES["railvbi.v1.BridgeData"]
+VD_LENGTHS = {"d": 4, "flexibility": 16, "u": 10, "a": 10, "lam": 4}
+
+
+def test_validate_accepts_a_good_message():
+    validate(VD, run_id=RUN, step=7, lengths=VD_LENGTHS)
+    validate(EXAMPLES["railvbi.v1.Start"], run_id=RUN, lengths={"participants": 3, "r0": 8})
+
+
+def _from_bytes(cls, data):
+    return lambda: cls.from_bytes(data)
+
+
+def _validate(msg, **kwargs):
+    kwargs.setdefault("run_id", RUN)
+    return lambda: validate(msg, **kwargs)
+
+
+def _control_with_kind(kind: int) -> bytes:
+    pb = protobuf_class("railvbi.v1.Control").FromString(EXAMPLES["railvbi.v1.Control"].to_bytes())
+    pb.kind = kind
+    return pb.SerializeToString()
+
+
+BAD = {
+    "wrong run_id": (_validate(VD, run_id="other-run"), "run_id 'golden-run', expected 'other-run'"),
+    "wrong step": (_validate(VD, step=8), "step 7, expected 8"),
+    "wrong length": (_validate(VD, lengths={**VD_LENGTHS, "u": 12}), "u has 10 values, expected 12"),
+    "nan": (_validate(dataclasses.replace(VD, a=[0.0, float("nan")] + [0.0] * 8)), "a[1] is nan"),
+    "inf": (_validate(dataclasses.replace(VD, lam=[float("inf")] * 4)), "lam[0] is inf"),
+    "-inf sim_time": (_validate(dataclasses.replace(VD, sim_time=-float("inf"))), "sim_time is -inf"),
+    "wrong schema_version": (
+        _validate(dataclasses.replace(VD, schema_version=2)),
+        "schema_version 2, expected 1",
+    ),
+    "wrong schema_version bytes": (
+        _from_bytes(VehicleData, dataclasses.replace(VD, schema_version=2).to_bytes()),
+        "schema_version 2, expected 1",
+    ),
+    "no header": (_from_bytes(VehicleData, b""), "no header"),
+    "garbage bytes": (_from_bytes(VehicleData, b"\xff\xff\xff\xff"), "undecodable bytes"),
+    "truncated bytes": (_from_bytes(BridgeData, BD.to_bytes()[:-3]), "undecodable"),
+    "not bytes": (_from_bytes(VehicleData, "a str"), "undecodable bytes (a str, not bytes)"),
+    "VehicleData bytes as BridgeData": (_from_bytes(BridgeData, VD.to_bytes()), "another message type"),
+    "BridgeData bytes as Solution": (
+        _from_bytes(Solution, BD.to_bytes()),
+        "another message type",
+    ),
+    "Solution bytes as VehicleData": (
+        _from_bytes(VehicleData, EXAMPLES["railvbi.v1.Solution"].to_bytes()),
+        "another message type",
+    ),
+    "JoinReply bytes as Control": (
+        _from_bytes(Control, EXAMPLES["railvbi.v1.JoinReply"].to_bytes()),
+        "another message type",
+    ),
+    "VehicleData bytes as Join": (_from_bytes(Join, VD.to_bytes()), "bad UTF-8"),
+    "unknown Control kind": (
+        _from_bytes(Control, _control_with_kind(7)),
+        "7 is not a valid Control.Kind",
+    ),
+    "unknown schema": (
+        lambda: decode("railvbi.v1.X", VD.to_bytes()),
+        "'railvbi.v1.X' is not a railvbi schema",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", BAD)
+def test_bad_messages_are_refused_with_a_reason(case):
+    action, reason = BAD[case]
+    with pytest.raises(MessageError) as info:
+        action()
+    text = str(info.value)
+    assert reason in text
+    assert "\n" not in text
+
+
+def test_validate_messages_name_the_sender():
+    with pytest.raises(MessageError, match=r"^VehicleData step 7 from 'vehicle-2': step 7, expected 9$"):
+        validate(VD, run_id=RUN, step=9)
+
+
+def test_lengths_naming_a_missing_field_is_a_programming_error():
+    with pytest.raises(ValueError, match="has no repeated field 'uz'") as info:
+        validate(VD, run_id=RUN, lengths={"uz": 3})
+    assert not isinstance(info.value, MessageError)
+
+
+# --- construction ------------------------------------------------------------------------------------
+
+
+def test_arrays_are_copied_and_read_only():
+    d = np.array([1.0, 2.0, 3.0, 4.0])
+    msg = dataclasses.replace(VD, d=d)
+    d[0] = 99.0
+    assert msg.d[0] == 1.0
+    with pytest.raises(ValueError):
+        msg.d[0] = 5.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        msg.step = 3  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    "change, error",
+    [
+        (dict(d=np.zeros((2, 2))), "VehicleData.d: expected a 1-D"),
+        (dict(d=["x"]), "VehicleData.d"),
+        (dict(slot=1.5), "VehicleData.slot"),
+        (dict(sender=3), "VehicleData.sender: expected a str"),
+    ],
+)
+def test_bad_construction_is_refused(change, error):
+    with pytest.raises((TypeError, ValueError), match=error):
+        dataclasses.replace(VD, **change)
+
+
+def test_bad_participants_and_kind_are_refused():
+    with pytest.raises(TypeError, match="one string"):
+        dataclasses.replace(EXAMPLES["railvbi.v1.Start"], participants="bridge")
+    with pytest.raises(ValueError, match="Control.kind"):
+        dataclasses.replace(EXAMPLES["railvbi.v1.Control"], kind=5)
+
+
+def test_out_of_range_integers_fail_to_encode():
+    with pytest.raises(ValueError, match="cannot encode VehicleData"):
+        dataclasses.replace(VD, step=-1).to_bytes()
+
+
+def test_equality_is_bitwise():
+    zero = dataclasses.replace(VD, sim_time=0.0)
+    assert zero != dataclasses.replace(VD, sim_time=-0.0)
+    assert with_arrays(VD, [float("nan")]) == with_arrays(VD, [float("nan")])
+    assert hash(VD) == hash(VehicleData.from_bytes(VD.to_bytes()))
+
+
+# --- schema ------------------------------------------------------------------------------------------
+
+
+def test_docstring_lists_the_schema():
+    """The .proto listing in the module docstring is the schema the code builds."""
+    assert textwrap.indent(messages.proto_source(), "    ").rstrip() in messages.__doc__
+
+
+def test_schema_for_is_a_file_descriptor_set_with_every_type():
+    for cls in MESSAGE_TYPES:
+        fds = descriptor_pb2.FileDescriptorSet.FromString(schema_for(cls.SCHEMA_NAME))
+        (file,) = fds.file
+        assert file.package == messages.PACKAGE and file.syntax == "proto3"
+        assert cls.__name__ in [m.name for m in file.message_type]
+    with pytest.raises(KeyError):
+        schema_for("railvbi.v1.Header")
+
+
+# --- keys --------------------------------------------------------------------------------------------
+
+
+def test_keys():
+    k = Keys("run-1")
+    assert k.join("abc") == "railvbi/run-1/join/abc"
+    assert k.join_all == "railvbi/run-1/join/*"
+    assert k.join_reply("abc") == "railvbi/run-1/join-reply/abc"
+    assert k.start == "railvbi/run-1/interface/start"
+    assert k.vehicle_data(3) == "railvbi/run-1/vehicle/3/data"
+    assert k.vehicle_data_all == "railvbi/run-1/vehicle/*/data"
+    assert k.bridge_data == "railvbi/run-1/bridge/data"
+    assert k.solution == "railvbi/run-1/interface/solution"
+    assert k.control == "railvbi/run-1/interface/control"
+    assert k.alive("vehicle-3") == "railvbi/run-1/alive/vehicle-3"
+    assert k.alive_all == "railvbi/run-1/alive/*"
+    assert k.everything == "railvbi/run-1/**"
+    assert Keys("A" * 64).start == f"railvbi/{'A' * 64}/interface/start"
+
+
+@pytest.mark.parametrize("run_id", ["", "a/b", "a*", "$x", "a#b", "a?b", "a b", "x" * 65, "é", 5])
+def test_bad_run_ids_are_refused(run_id):
+    with pytest.raises(ValueError, match="run_id must be 1 to 64 characters"):
+        Keys(run_id)
+
+
+def test_bad_key_chunks_are_refused():
+    k = Keys("run-1")
+    for bad in ["", "a/b", "*", "**"]:
+        with pytest.raises(ValueError, match="instance_id"):
+            k.join(bad)
+        with pytest.raises(ValueError, match="participant"):
+            k.alive(bad)
+    with pytest.raises(ValueError, match="slot"):
+        k.vehicle_data(-1)
+
+
+def test_schema_name_for_key():
+    k = Keys("run.2")
+    expected = {
+        k.join("x1"): Join,
+        k.join_reply("x1"): JoinReply,
+        k.start: Start,
+        k.vehicle_data(0): VehicleData,
+        k.vehicle_data(17): VehicleData,
+        k.bridge_data: BridgeData,
+        k.solution: Solution,
+        k.control: Control,
+    }
+    assert {schema_name_for_key(key) for key in expected} == {c.SCHEMA_NAME for c in MESSAGE_TYPES}
+    for key, cls in expected.items():
+        assert schema_name_for_key(key) == cls.SCHEMA_NAME
+    with pytest.raises(ValueError, match="liveliness"):
+        schema_name_for_key(k.alive("bridge"))
+    for bad in [
+        k.vehicle_data_all,
+        k.everything,
+        "railvbi/run.2/vehicle/x/data",
+        "other/run/bridge/data",
+    ]:
+        with pytest.raises(ValueError, match="not a railvbi message key"):
+            schema_name_for_key(bad)
+
+
+# --- standard decoding of a recorded file, without railvbi --------------------------------------------
+
+READER = """
+import json, sys
+sys.modules["railvbi"] = None  # the reader must not need the project
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+def plain(pb):
+    out = {}
+    for fd in pb.DESCRIPTOR.fields:
+        value = getattr(pb, fd.name)
+        if fd.message_type is not None:
+            value = plain(value)
+        elif fd.is_repeated:
+            value = [v.hex() if isinstance(v, float) else v for v in value]
+        elif isinstance(value, float):
+            value = value.hex()
+        out[fd.name] = value
+    return out
+
+rows = []
+with open(sys.argv[1], "rb") as f:
+    reader = make_reader(f, decoder_factories=[DecoderFactory()])
+    for schema, channel, message, decoded in reader.iter_decoded_messages():
+        rows.append(dict(topic=channel.topic, schema=schema.name, schema_encoding=schema.encoding,
+                         message_encoding=channel.message_encoding, fields=plain(decoded)))
+print(json.dumps(rows))
+"""
+
+
+def _expected_fields(msg: Message) -> dict[str, object]:
+    """`msg` as READER prints it: the protobuf layout, floats as float.hex()."""
+
+    def plain(value):
+        if isinstance(value, np.ndarray):
+            return [float(v).hex() for v in value]
+        if isinstance(value, float):
+            return value.hex()
+        if isinstance(value, tuple):
+            return list(value)
+        return int(value) if isinstance(value, Control.Kind) else value
+
+    header_names = ["run_id", "step", "schema_version", "sender", "sim_time"]
+    body = {
+        f.name: plain(getattr(msg, f.name))
+        for f in dataclasses.fields(msg)
+        if f.name not in header_names
+    }
+    return {"header": {name: plain(getattr(msg, name)) for name in header_names}, **body}
+
+
+def _topic(msg: Message) -> str:
+    keys = Keys(RUN)
+    return {
+        Join: lambda m: keys.join(m.instance_id),
+        JoinReply: lambda m: keys.join_reply(m.instance_id),
+        Start: lambda m: keys.start,
+        VehicleData: lambda m: keys.vehicle_data(m.slot),
+        BridgeData: lambda m: keys.bridge_data,
+        Solution: lambda m: keys.solution,
+        Control: lambda m: keys.control,
+    }[type(msg)](msg)
+
+
+def test_mcap_file_decodes_with_the_standard_reader_alone(tmp_path):
+    """A recorded MCAP file (one channel per type) decodes with mcap + mcap_protobuf only."""
+    from mcap.writer import Writer  # noqa: TID251 (a test may use the recorder library)
+
+    path = tmp_path / "run.mcap"
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start()
+        for t, msg in enumerate(EXAMPLES.values()):
+            schema_id = writer.register_schema(
+                name=msg.SCHEMA_NAME, encoding="protobuf", data=schema_for(msg.SCHEMA_NAME)
+            )
+            topic = _topic(msg)
+            assert schema_name_for_key(topic) == msg.SCHEMA_NAME
+            channel_id = writer.register_channel(
+                topic=topic, message_encoding="protobuf", schema_id=schema_id
+            )
+            writer.add_message(channel_id, log_time=t, data=msg.to_bytes(), publish_time=t)
+        writer.finish()
+
+    proc = subprocess.run(
+        [sys.executable, "-c", READER, str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads(proc.stdout)
+    assert [r["schema"] for r in rows] == NAMES
+    for row, msg in zip(rows, EXAMPLES.values(), strict=True):
+        assert row["topic"] == _topic(msg)
+        assert (row["schema_encoding"], row["message_encoding"]) == ("protobuf", "protobuf")
+        assert row["fields"] == _expected_fields(msg)
+
+
+# --- regenerating the golden files --------------------------------------------------------------------
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Golden wire bytes of railvbi.messages.")
+    parser.add_argument("--regenerate", action="store_true", help=f"rewrite the files in {GOLDEN}")
+    args = parser.parse_args(argv)
+    if not args.regenerate:
+        parser.error("nothing to do (run the tests with pytest; --regenerate rewrites the golden files)")
+    regenerate()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
