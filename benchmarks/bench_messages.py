@@ -15,10 +15,11 @@ includes the header/type/version checks) and ``validate(msg, ...)``, each the be
 ``--repeats`` rounds of ``--number`` calls, divided by ``--number``. Constructing the dataclass
 (which copies the arrays) is reported separately.
 
-For comparison it also times the plain standard-protobuf ways of doing the same with the
-standard message class (``protobuf_class``): encode with ``field.extend(array.tolist())`` for every
-repeated double, and decode with ``np.array(field, dtype=float)``. The module's encoder must give the same
-bytes as the standard one; the script checks it and exits 1 if not.
+For comparison it also times the plain standard-protobuf way with the standard message class
+(``protobuf_class``): encode with ``field.extend(array.tolist())`` for every repeated double, and
+decode with ``np.array(field, dtype=float)`` (``np.array(list(field))`` is faster for a few values
+but about 10x slower for 1024). The module's encoder must give the same bytes as the standard
+one; the script checks it and exits 1 if not.
 
 Usage
 -----

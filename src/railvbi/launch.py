@@ -82,8 +82,14 @@ _QUIET = False
 
 
 def _log(text: str) -> None:
+    """Information for people (silenced by --quiet)."""
     if not _QUIET:
         print(text, file=sys.stderr, flush=True)
+
+
+def _error(text: str) -> None:
+    """An error line: always printed."""
+    print(text, file=sys.stderr, flush=True)
 
 
 def _transport(args):
@@ -122,7 +128,7 @@ def service_main(args) -> int:
         sc, run_id = _scenario(args)
         Keys(run_id)  # validates the run id
     except (ScenarioError, ServiceError, ValueError) as exc:
-        _log(f"railvbi service {args.role}: error: {exc}")
+        _error(f"railvbi service {args.role}: error: {exc}")
         return 2
     transport = None
     try:
@@ -131,16 +137,16 @@ def service_main(args) -> int:
             return _interface(args, sc, run_id, transport)
         return _participants(args, sc, run_id, transport)
     except ServiceError as exc:
-        _log(f"railvbi service {args.role}: error: {exc}")
+        _error(f"railvbi service {args.role}: error: {exc}")
         return 2
     except Refused as exc:
-        _log(f"railvbi service {args.role}: {exc}")
+        _error(f"railvbi service {args.role}: {exc}")
         return 2
     except RunFailed as exc:
-        _log(f"railvbi service {args.role}: run failed: {exc}")
+        _error(f"railvbi service {args.role}: run failed: {exc}")
         return 1
     except KeyboardInterrupt:
-        _log(f"railvbi service {args.role}: interrupted")
+        _error(f"railvbi service {args.role}: interrupted")
         return 130
     finally:
         if transport is not None:
@@ -209,7 +215,7 @@ def _router(args) -> int:
     try:
         session = open_router(listen, args.config)
     except TransportError as exc:
-        _log(f"railvbi service router: error: {exc}")
+        _error(f"railvbi service router: error: {exc}")
         return 2
     _log(f"railvbi service router: listening on {', '.join(listen)}")
     try:

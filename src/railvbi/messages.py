@@ -583,7 +583,8 @@ def _message_classes(fdp: descriptor_pb2.FileDescriptorProto) -> dict[str, type[
 def _bind(classes: dict[str, type[ProtobufMessage]], wire: dict[str, type[ProtobufMessage]]) -> None:
     """Give each message type its field plan, its standard class and its bytes twin."""
     for cls in MESSAGE_TYPES:
-        assert cls.SCHEMA_NAME == f"{PACKAGE}.{cls.__name__}", cls
+        if cls.SCHEMA_NAME != f"{PACKAGE}.{cls.__name__}":
+            raise RuntimeError(f"{cls.__name__}.SCHEMA_NAME must be {PACKAGE}.{cls.__name__}")
         cls._FIELDS = tuple((name, proto_type) for name, _, proto_type in _fields(cls, header=False))
         cls._DOUBLES = tuple(name for name, t in cls._FIELDS if t == "repeated double")
         cls._REPEATED = frozenset(name for name, t in cls._FIELDS if t.startswith("repeated "))

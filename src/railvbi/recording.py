@@ -32,8 +32,8 @@ Time fields of a message
     Per-channel message count: the n-th message on a channel has ``sequence == n``
     (1-based; MCAP stores it as uint32, so it wraps after 2**32 messages).
 
-Write strategy (measured, see the module's tests and the report of the change)
--------------------------------------------------------------------------------
+Write strategy (measured on the 2-vCPU project VM)
+-------------------------------------------------
 The file is written *chunked and indexed from the start*, and :meth:`Recorder.flush` (called
 once per step) closes the current chunk: it writes the chunk record and its message indexes
 and flushes the file to the operating system. So
@@ -42,14 +42,14 @@ and flushes the file to the operating system. So
   kernel keeps what was flushed, and everything before the last flush consists of complete
   chunk records that :func:`read_run` / :func:`recover` read back;
 - :meth:`Recorder.close` only appends the summary (schemas, channels, statistics, chunk,
-  attachment and metadata indexes) and the footer; its cost does not grow with the number of
-  messages, which matters for a SIGTERM with a grace period.
+  attachment and metadata indexes) and the footer: about 25 ms for 50 000 messages (2 800
+  steps) and 1.1 s for 100 000 steps of 18 messages, which fits a SIGTERM grace period.
 
 The alternative -- un-chunked records during the run, rewritten into a chunked file on close --
-writes faster per step but close() then costs about 10 us per message (about 20 s for a
-100 000-step, 18-node run), longer than a typical SIGTERM grace period. The price of a chunk per
-step is a larger summary (one chunk index, about 100-250 bytes, per step) and a small
-compression ratio per chunk; :func:`recover` rewrites any file into 1 MiB zstd chunks.
+writes a step faster but close() then costs 10-17 us per message (0.5-0.9 s for 50 000, about
+20-30 s for 100 000 steps of 18 messages). The price of a chunk per step is a larger summary (a
+chunk index per step: about 250 bytes with 18 channels) and per-chunk compression of one step
+only; :func:`recover` rewrites any file into 1 MiB zstd chunks if that matters.
 
 ``flush()`` hands the data to the kernel, which is enough for a killed process. Pass
 ``fsync=True`` to also survive a power loss (an ``os.fsync`` per flush).
@@ -74,14 +74,22 @@ requested" flag, then
 
 If an exception escaped from inside the mcap writer (e.g. ``KeyboardInterrupt`` in the middle of
 a record), the writer's in-memory state may be half updated; ``close()`` then does not trust it
-and finalizes by rewriting the complete records already on disk (:func:`recover`, in place)
-instead. The recommended handler is still ``request a stop, let the main loop leave, close() in
-finally`` -- but ``rec.close(); sys.exit(0)`` in a handler is also safe.
+and finalizes by rewriting the complete records already on disk (:func:`recover`, in place;
+about 10 us per message) instead. In a recording loop about half of all SIGINT / SIGTERM land
+inside the mcap writer, so a handler that raises (``rec.close(); sys.exit(0)``, or Python's
+default SIGINT handler) is safe but often takes that slow path. Two ways to always get the cheap
+``finish()``:
+
+- :meth:`Recorder.handle_signals` installs SIGINT/SIGTERM handlers that finalize first and raise
+  ``KeyboardInterrupt`` / ``SystemExit(128 + signum)`` only outside the writer;
+- or a handler of your own only sets a stop flag, the main loop checks it once per step and
+  leaves, and ``close()`` runs in ``finally`` / at the end of a ``with`` block.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import struct
 import threading
 import time
@@ -145,8 +153,11 @@ def _check_str_dict(what: str, d: dict) -> dict[str, str]:
     return dict(d)
 
 
+_U64 = 1 << 64
+
+
 def _check_time(what: str, value: int) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value < 1 << 64:
+    if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value < _U64:
         raise ValueError(f"{what} must be an int in [0, 2**64) nanoseconds, got {value!r}")
 
 
@@ -195,6 +206,8 @@ class Recorder:
         fsync: bool = False,
         close_timeout: float = 5.0,
     ) -> None:
+        if not hasattr(Writer, "flush"):  # Writer.flush() (close the open chunk) is new in mcap 1.6
+            raise RuntimeError("railvbi.recording needs mcap >= 1.6 (mcap.writer.Writer.flush)")
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
         metadata = _check_str_dict("metadata", metadata)
@@ -209,6 +222,7 @@ class Recorder:
         self._lock = threading.RLock()
         self._busy = False  # inside a call (guards against re-entry from a signal handler)
         self._close_requested = False
+        self._raise_after_close: tuple[int, BaseException] | None = None  # see handle_signals()
         self._closed = False
         self._tainted = False  # an exception escaped from inside the mcap writer
         self._schemas: dict[str, tuple[int, bytes]] = {}  # name -> (schema id, data)
@@ -265,6 +279,13 @@ class Recorder:
         """Run at the end of every call: carry out a close() that was deferred to us."""
         if self._close_requested and not self._closed:
             self.close()
+        self._raise_pending()
+
+    def _raise_pending(self) -> None:
+        pending = self._raise_after_close
+        if pending is not None and self._closed and pending[0] == threading.get_ident():
+            self._raise_after_close = None
+            raise pending[1]
 
     def _sync(self) -> None:
         self._file.flush()
@@ -360,8 +381,10 @@ class Recorder:
             publish_time_ns = time.time_ns()
         if type(payload) is not bytes:
             payload = bytes(payload)  # bytearray / memoryview / zenoh.ZBytes; TypeError otherwise
-        _check_time("log_time_ns", log_time_ns)
-        _check_time("publish_time_ns", publish_time_ns)
+        if not (type(log_time_ns) is int and 0 <= log_time_ns < _U64):
+            _check_time("log_time_ns", log_time_ns)
+        if not (type(publish_time_ns) is int and 0 <= publish_time_ns < _U64):
+            _check_time("publish_time_ns", publish_time_ns)
         try:
             with self._lock:
                 self._check(f"write to {topic!r}")
@@ -426,10 +449,43 @@ class Recorder:
             if not self._closed:
                 self._busy = True
                 self._finalize()
-            return True
         finally:
             self._busy = False
             self._lock.release()
+        self._raise_pending()
+        return True
+
+    def handle_signals(self, signals=(signal.SIGINT, signal.SIGTERM)) -> dict:
+        """Install handlers that finalize the file, then stop the program.
+
+        On one of ``signals`` the handler finalizes the file and raises ``KeyboardInterrupt``
+        (SIGINT) or ``SystemExit(128 + signum)``, so ``finally`` blocks (closing the Zenoh
+        session) still run. If the signal interrupted one of this recorder's calls on the main
+        thread, the handler only requests the close; the interrupted call finalizes the file
+        and raises the exception when it returns -- never from inside the mcap writer, so the
+        cheap finalization is always used (a ``sys.exit()`` in a handler of your own can land
+        inside the writer and make close() rebuild the file, see the module docstring).
+
+        Parameters
+        ----------
+        signals
+            Signals to handle. Must be called from the main thread.
+
+        Returns
+        -------
+        dict
+            The previous handler of each signal (for ``signal.signal`` to restore).
+        """
+        return {sig: signal.signal(sig, self._on_signal) for sig in signals}
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        exc: BaseException = KeyboardInterrupt() if signum == signal.SIGINT else SystemExit(128 + signum)
+        if self._lock._is_owned():  # we interrupted our own call: it finalizes, then raises
+            self._raise_after_close = (threading.get_ident(), exc)
+            self._close_requested = True
+            return
+        self.close()
+        raise exc
 
     def _finalize(self) -> None:
         self._closed = True  # even if finishing fails: the file is then read as a crashed one

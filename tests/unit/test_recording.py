@@ -66,6 +66,8 @@ def child_code(mode: str) -> str:
     write()/flush(), defers to that call, which finalizes while SystemExit unwinds through it).
     mode "int": Python's default SIGINT handler raises KeyboardInterrupt, which leaves the
     `with Recorder(...)` block, whose __exit__ calls close().
+    mode "handled": rec.handle_signals(); SIGTERM ends it with SystemExit(143), SIGINT with
+    KeyboardInterrupt (caught: exit 0), both raised only after the file is finalized.
     The child stops by itself after 60 s or 200 000 steps, whatever happens to the test.
     """
     return COMMON + textwrap.dedent(
@@ -92,6 +94,8 @@ def child_code(mode: str) -> str:
         rec = Recorder(sys.argv[1], metadata={{"run_id": "child"}}, attachments=attachments)
         if {mode!r} == "int":
             signal.signal(signal.SIGINT, signal.default_int_handler)  # even if inherited as ignored
+        if {mode!r} == "handled":
+            rec.handle_signals()
         if {mode!r} == "term":
             def on_term(signum, frame):
                 rec.close()
@@ -223,6 +227,22 @@ def test_round_trip_read_run(tmp_path):
         assert [md.name for md in make_reader(f).iter_metadata()] == [METADATA_NAME]
 
 
+def test_protobuf_payloads_decode_from_the_stored_schema(tmp_path):
+    """mcap-protobuf-support decodes the payloads with the FileDescriptorSet stored in the file."""
+    decoder = pytest.importorskip("mcap_protobuf.decoder")
+    path = tmp_path / "run.mcap"
+    with Recorder(path, metadata={}) as rec:
+        rec.register(TOPICS[0], *SCHEMAS[0])
+        for step in range(3):
+            stamp = timestamp_pb2.Timestamp(seconds=step, nanos=7)
+            rec.write(TOPICS[0], stamp.SerializeToString(), step * 1_000_000_000)
+            rec.flush()
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        decoded = [(m.seconds, m.nanos) for _, _, _, m in reader.iter_decoded_messages()]
+    assert decoded == [(0, 7), (1, 7), (2, 7)]
+
+
 def test_sigkill_loses_at_most_the_last_step(tmp_path):
     """SIGKILL mid-run: every flushed (printed) step is read back; recover() gives a valid file."""
     path = tmp_path / "run.mcap"
@@ -281,16 +301,20 @@ def test_cut_file_at_any_byte(tmp_path):
     assert seen == set(range(0, 19, 3))
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_sigterm_sigint_finalize(tmp_path, sig):
-    """SIGTERM (handler: close(); sys.exit) and SIGINT (KeyboardInterrupt, with-block) finalize."""
+@pytest.mark.parametrize(
+    "mode,sig,code,cheap",
+    [("term", signal.SIGTERM, 0, False), ("int", signal.SIGINT, 0, False),
+     ("handled", signal.SIGTERM, 128 + signal.SIGTERM, True), ("handled", signal.SIGINT, 0, True)],
+    ids=["SIGTERM-close-exit", "SIGINT-default", "SIGTERM-handle_signals", "SIGINT-handle_signals"],
+)  # fmt: skip
+def test_sigterm_sigint_finalize(tmp_path, mode, sig, code, cheap):
+    """SIGTERM / SIGINT (see child_code for each handler) leave a finalized, indexed file."""
     path = tmp_path / "run.mcap"
-    child = Child("term" if sig == signal.SIGTERM else "int", path)
+    child = Child(mode, path)
     try:
         child.wait_for_step(300, timeout=60)
         os.kill(child.proc.pid, sig)
-        code = child.finish(timeout=30)
-        assert code == 0, child.proc.stderr.read()
+        assert child.finish(timeout=30) == code, child.proc.stderr.read()
     finally:
         child.kill()
     assert is_finalized(path)
@@ -300,9 +324,40 @@ def test_sigterm_sigint_finalize(tmp_path, sig):
         assert summary.chunk_indexes and summary.statistics.channel_count == 3
         n = summary.statistics.message_count
         assert sum(1 for _ in reader.iter_messages()) == n
+        if cheap:  # finish() kept the chunk per step; the rebuild would have made one 1 MiB chunk
+            assert len(summary.chunk_indexes) >= n // 3
     log = read_run(path)
     assert not log.recovered and len(log.messages) == n
     check_steps(log.messages, child.last_step)
+
+
+def test_handle_signals_raises_only_after_finalizing(tmp_path):
+    """A handle_signals() SIGTERM inside the mcap writer: write() finalizes, then SystemExit(143)."""
+    path = tmp_path / "run.mcap"
+    rec = Recorder(path, metadata={})
+    rec.register(TOPICS[0], *SCHEMAS[0])
+    rec.write(TOPICS[0], b"first", 0)
+    rec.flush()
+    previous = rec.handle_signals()
+    try:
+        handler = signal.getsignal(signal.SIGTERM)
+        inner = rec._writer.add_message
+
+        def add_message_with_signal(*args):  # the handler runs between two bytecodes in here
+            handler(signal.SIGTERM, None)
+            inner(*args)
+
+        rec._writer.add_message = add_message_with_signal
+        with pytest.raises(SystemExit) as exit_info:
+            rec.write(TOPICS[0], b"second", 1)
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+    assert exit_info.value.code == 128 + signal.SIGTERM
+    assert rec.closed and is_finalized(path)
+    with open(path, "rb") as f:
+        assert len(make_reader(f).get_summary().chunk_indexes) == 2, "finish(), not the rebuild"
+    assert [m.payload for m in read_run(path).messages] == [b"first", b"second"]
 
 
 def test_close_twice_and_write_after_close(tmp_path):

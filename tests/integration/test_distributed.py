@@ -1,0 +1,352 @@
+"""Distributed runs over real Zenoh on loopback: one process per vehicle, the bridge, the interface.
+
+Every process a test starts is ended by PID in a ``finally`` block; every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from railvbi.launch import free_port, service_command
+from railvbi.recording import is_finalized, read_run
+from railvbi.runner import read_histories, run_scenario
+from railvbi.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+TRAIN = str(ROOT / "scenarios" / "ice3-train-two-span-psd.toml")
+N_VEHICLES = 4  # the ICE3 example has four coaches
+
+
+class Procs:
+    """Processes started by a test, ended by PID however the test ends."""
+
+    def __init__(self):
+        self.items: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
+        p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+        self.items.append((name, p))
+        return p
+
+    def wait_all(self, timeout: float) -> dict[str, tuple[int, str]]:
+        deadline = time.monotonic() + timeout
+        out = {}
+        for name, p in self.items:
+            try:
+                _, err = p.communicate(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                _, err = p.communicate(timeout=10)
+                err = "TIMEOUT\n" + err
+            out[name] = (p.returncode, err)
+        return out
+
+    def end(self) -> None:
+        for _, p in self.items:
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGKILL)
+            try:
+                p.communicate(timeout=10)
+            except (subprocess.TimeoutExpired, ValueError):
+                pass
+
+
+@pytest.fixture
+def procs():
+    """A process group for one test, ended by PID afterwards."""
+    group = Procs()
+    try:
+        yield group
+    finally:
+        group.end()
+
+
+def start_run(procs: Procs, out: Path, overrides=(), run_id="t1", endpoint=None, order_seed=None,
+              vehicles=N_VEHICLES, extra=(), mode_args=None, delays=False):  # fmt: skip
+    """Start interface, bridge and vehicles as separate processes (optionally shuffled)."""
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
+    t = ["--join-timeout", "30", "--step-timeout", "10", *extra]
+    cmds = [("interface", service_command("interface", TRAIN, overrides, run_id, endpoint,
+                                          ["--out", str(out), "--quiet", *t]))]  # fmt: skip
+    cmds.append(("bridge", service_command("bridge", TRAIN, overrides, run_id, endpoint, t)))
+    for i in range(vehicles):
+        cmds.append((f"v{i}", service_command("vehicle", TRAIN, overrides, run_id, endpoint, t)))
+    if mode_args is not None:  # client mode through a router: every process connects
+        cmds = [(n, [*c[: c.index("--listen")], "--connect", endpoint,
+                     *c[c.index("--listen") + 2:], *mode_args] if "--listen" in c else
+                 [*c, *mode_args]) for n, c in cmds]  # fmt: skip
+    rng = random.Random(order_seed)
+    if order_seed is not None:
+        rng.shuffle(cmds)
+    for name, cmd in cmds:
+        procs.start(name, cmd)
+        if delays:
+            time.sleep(rng.uniform(0.0, 0.6))
+    return endpoint
+
+
+def test_zenoh_results_equal_inproc_bitwise(tmp_path):
+    """`railvbi run --transport zenoh` on four car2d coaches with PSD irregularity writes the same
+    histories.csv, byte for byte, as the in-process run, plus run.mcap."""
+    over = ["--set", "run.duration=0.4"]
+    zo, io_ = tmp_path / "zenoh", tmp_path / "inproc"
+    for out, tr in ((zo, "zenoh"), (io_, "inproc")):
+        proc = subprocess.run([sys.executable, "-m", "railvbi.cli", "run", TRAIN, "--out", str(out),
+                               "--transport", tr, *over], capture_output=True, text=True,
+                              timeout=180)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+    assert (zo / "histories.csv").read_bytes() == (io_ / "histories.csv").read_bytes()
+    sz, si = (json.loads((d / "summary.json").read_text()) for d in (zo, io_))
+    assert sz["max_abs"] == si["max_abs"] and sz["steps"] == si["steps"] == 400
+    assert sz["transport"] == "zenoh" and len(sz["participants"]) == N_VEHICLES + 1
+    assert is_finalized(zo / "run.mcap")
+
+
+def test_participants_started_in_random_order_join_and_finish(tmp_path, procs):
+    """Interface, bridge and vehicles started in a shuffled order with random delays all join;
+    the run completes with the in-process numbers."""
+    out = tmp_path / "out"
+    start_run(procs, out, ["run.duration=0.2"], order_seed=7, delays=True)
+    res = procs.wait_all(120)
+    assert all(code == 0 for code, _ in res.values()), res
+    cols, data = read_histories(out / "histories.csv")
+    ref = run_scenario(load_scenario(TRAIN, ["run.duration=0.2"]))
+    assert cols == ref.columns and data.tobytes() == ref.data.tobytes()
+
+
+def test_mismatched_scenario_is_refused_with_reason(tmp_path, procs):
+    """A vehicle started with a different scenario (another speed) is refused: exit 2 and a
+    message saying the scenario differs; the interface then times out naming the missing slot."""
+    out = tmp_path / "out"
+    endpoint = start_run(procs, out, ["run.duration=0.2"], vehicles=N_VEHICLES - 1,
+                         extra=["--join-timeout", "6"])  # fmt: skip
+    bad = procs.start(
+        "bad",
+        service_command(
+            "vehicle",
+            TRAIN,
+            ["run.duration=0.2", "run.speed=50"],
+            "t1",
+            endpoint,
+            ["--join-timeout", "6"],
+        ),
+    )
+    _, err = bad.communicate(timeout=30)
+    assert bad.returncode == 2, err
+    assert "refused" in err and "scenario differs" in err
+    res = procs.wait_all(60)
+    code, err = res["interface"]
+    assert code == 1 and "timeout" in err and "missing vehicle" in err
+    assert not (out / "histories.csv").exists()
+
+
+def test_claiming_a_taken_slot_is_refused(tmp_path, procs):
+    """Two vehicles asking for slot 0: the second is refused with 'already taken'."""
+    out = tmp_path / "out"
+    endpoint = start_run(procs, out, ["run.duration=0.2"], vehicles=0,
+                         extra=["--join-timeout", "8"])  # fmt: skip
+    first = procs.start(
+        "s0",
+        service_command(
+            "vehicle",
+            TRAIN,
+            ["run.duration=0.2"],
+            "t1",
+            endpoint,
+            ["--slot", "0", "--join-timeout", "8"],
+        ),
+    )
+    time.sleep(1.5)
+    second = procs.start(
+        "s0b",
+        service_command(
+            "vehicle",
+            TRAIN,
+            ["run.duration=0.2"],
+            "t1",
+            endpoint,
+            ["--slot", "0", "--join-timeout", "8"],
+        ),
+    )
+    _, err = second.communicate(timeout=30)
+    assert second.returncode == 2 and "slot 0 is already taken" in err, err
+    assert first.poll() is None or first.returncode != 2
+
+
+def test_two_run_ids_on_one_router_do_not_interfere(tmp_path, procs):
+    """Two runs (different run ids and speeds) as clients of one Python-hosted router at the same
+    time: both finish, each with its own in-process numbers."""
+    port = free_port()
+    router = procs.start("router", [sys.executable, "-m", "railvbi.cli", "service", "router",
+                                    "--listen", f"tcp/127.0.0.1:{port}"])  # fmt: skip
+    time.sleep(1.0)
+    assert router.poll() is None
+    endpoint = f"tcp/127.0.0.1:{port}"
+    runs = {"runA": ["run.duration=0.2"], "runB": ["run.duration=0.2", "run.speed=60"]}
+    for run_id, over in runs.items():
+        start_run(procs, tmp_path / run_id, over, run_id=run_id, endpoint=endpoint,
+                  mode_args=["--mode", "client"])  # fmt: skip
+    deadline = time.monotonic() + 120
+    for name, p in procs.items[1:]:
+        p.wait(timeout=max(deadline - time.monotonic(), 1))
+        assert p.returncode == 0, (name, p.stderr.read())
+    for run_id, over in runs.items():
+        _, data = read_histories(tmp_path / run_id / "histories.csv")
+        ref = run_scenario(load_scenario(TRAIN, over))
+        assert data.tobytes() == ref.data.tobytes(), run_id
+
+
+def wait_for_steps(mcap: Path, n_messages: int, timeout: float) -> None:
+    """Wait until the recording holds at least ``n_messages`` messages."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if mcap.exists():
+            try:
+                if len(read_run(mcap).messages) >= n_messages:
+                    return
+            except Exception:  # the file may be mid-write; try again
+                pass
+        time.sleep(0.2)
+    raise AssertionError(f"{mcap} did not reach {n_messages} messages in {timeout} s")
+
+
+def steps_complete(log) -> int:
+    """Last step s such that the log holds the Solution of s and all data of steps 1..s."""
+    by_step: dict[int, set] = {}
+    from railvbi.messages import decode
+
+    for m in log.messages:
+        if m.schema_name.endswith(("VehicleData", "BridgeData", "Solution")):
+            msg = decode(m.schema_name, m.payload)
+            by_step.setdefault(msg.step, set()).add(m.topic)
+    s = 0
+    while len(by_step.get(s + 1, ())) == N_VEHICLES + 2:  # 4 vehicles + bridge + solution
+        s += 1
+    return s
+
+
+def test_kill_9_of_a_vehicle_stops_everyone_within_5_s_naming_it(tmp_path, procs):
+    """SIGKILL of one vehicle mid-run: every other process exits non-zero within 5 s and says
+    which participant was lost at which step; run.mcap is finalized, reads with the standard
+    reader and holds every message up to the failure."""
+    out = tmp_path / "out"
+    start_run(procs, out, [])  # the full crossing: ~2000 steps
+    wait_for_steps(out / "run.mcap", 400, 60)
+    victim = next(p for n, p in procs.items if n == "v2")
+    os.kill(victim.pid, signal.SIGKILL)
+    t_kill = time.monotonic()
+    others = [(n, p) for n, p in procs.items if p is not victim]
+    for _name, p in others:
+        p.wait(timeout=max(5.0 - (time.monotonic() - t_kill), 0.1))
+    elapsed = time.monotonic() - t_kill
+    assert elapsed < 5.0
+    errs = {n: p.stderr.read() for n, p in others}
+    assert all(p.returncode not in (0, None) for _, p in others), errs
+    lost = [line for line in errs["interface"].splitlines() if "lost participant vehicle" in line]
+    assert lost, errs["interface"]
+    name = lost[0].split("lost participant ")[1].split()[0]
+    for n, err in errs.items():
+        assert name in err and "step" in err, (n, err)
+    assert is_finalized(out / "run.mcap")
+    from mcap.reader import make_reader
+
+    with open(out / "run.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    log = read_run(out / "run.mcap")
+    assert summary.statistics.message_count == len(log.messages)
+    done = steps_complete(log)
+    assert done >= 50
+    last = log.messages[-1]
+    assert last.schema_name == "railvbi.v1.Control"
+    assert not (out / "histories.csv").exists()
+
+
+def test_kill_9_of_the_interface_stops_the_participants_and_the_log_recovers(tmp_path, procs):
+    """SIGKILL of the interface: every participant exits non-zero within 5 s naming the
+    interface; the unfinished run.mcap is recovered on reading and loses at most the last step."""
+    out = tmp_path / "out"
+    start_run(procs, out, [])
+    wait_for_steps(out / "run.mcap", 400, 60)
+    iface = next(p for n, p in procs.items if n == "interface")
+    os.kill(iface.pid, signal.SIGKILL)
+    t_kill = time.monotonic()
+    others = [(n, p) for n, p in procs.items if p is not iface]
+    for _, p in others:
+        p.wait(timeout=max(5.0 - (time.monotonic() - t_kill), 0.1))
+    assert time.monotonic() - t_kill < 5.0
+    for n, p in others:
+        err = p.stderr.read()
+        assert p.returncode not in (0, None) and "interface" in err, (n, err)
+    assert not is_finalized(out / "run.mcap")
+    log = read_run(out / "run.mcap")
+    assert log.recovered
+    done = steps_complete(log)
+    sol = [m for m in log.messages if m.schema_name == "railvbi.v1.Solution"]
+    assert done >= len(sol) - 1  # at most the last step is incomplete
+
+
+def test_sigterm_of_the_interface_finalizes_the_log(tmp_path, procs):
+    """SIGTERM of the interface mid-run: it aborts the run (participants exit non-zero) and
+    finalizes run.mcap (summary and index)."""
+    out = tmp_path / "out"
+    start_run(procs, out, [])
+    wait_for_steps(out / "run.mcap", 300, 60)
+    iface = next(p for n, p in procs.items if n == "interface")
+    os.kill(iface.pid, signal.SIGTERM)
+    res = procs.wait_all(15)
+    assert res["interface"][0] == 130, res["interface"]
+    assert all(code not in (0, None) for n, (code, _) in res.items() if n != "interface")
+    assert is_finalized(out / "run.mcap")
+    log = read_run(out / "run.mcap")
+    assert log.messages[-1].schema_name == "railvbi.v1.Control"
+
+
+def test_recorded_schemas_decode_with_the_standard_reader_only(tmp_path):
+    """run.mcap decodes with mcap's reader and mcap_protobuf's DecoderFactory in a Python process
+    that never imports railvbi."""
+    out = tmp_path / "o"
+    proc = subprocess.run([sys.executable, "-m", "railvbi.cli", "run", TRAIN, "--out", str(out),
+                           "--transport", "zenoh", "--set", "run.duration=0.05"],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    script = (
+        "import sys, json\n"
+        "from mcap.reader import make_reader\n"
+        "from mcap_protobuf.decoder import DecoderFactory\n"
+        "counts = {}\n"
+        "with open(sys.argv[1], 'rb') as f:\n"
+        "    r = make_reader(f, decoder_factories=[DecoderFactory()])\n"
+        "    for schema, channel, message, decoded in r.iter_decoded_messages():\n"
+        "        counts[schema.name] = counts.get(schema.name, 0) + 1\n"
+        "        if schema.name == 'railvbi.v1.Solution':\n"
+        "            assert len(decoded.lam) == 16 and decoded.header.step >= 1\n"
+        "        if schema.name == 'railvbi.v1.VehicleData':\n"
+        "            assert len(decoded.u) == 10\n"
+        "assert 'railvbi' not in sys.modules\n"
+        "print(json.dumps(counts))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", script, str(out / "run.mcap")],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    counts = json.loads(res.stdout)
+    assert counts["railvbi.v1.Solution"] == 50
+    assert counts["railvbi.v1.VehicleData"] == N_VEHICLES * 52  # steps 0..51 (51: final state)
+    assert counts["railvbi.v1.Join"] >= N_VEHICLES + 1 and counts["railvbi.v1.Control"] == 1
+
+
+def test_bad_service_options_exit_2(tmp_path):
+    """A service without --scenario, or an interface without --out, exits 2 with a message."""
+    for args in (["service", "vehicle"], ["service", "interface", "--scenario", TRAIN]):
+        p = subprocess.run([sys.executable, "-m", "railvbi.cli", *args], capture_output=True,
+                           text=True, timeout=60)  # fmt: skip
+        assert p.returncode == 2 and "error" in p.stderr, p.stderr
