@@ -179,8 +179,9 @@ class Recorder:
         Files to embed, name to bytes, e.g. ``{"scenario.toml": text.encode()}``.
     compression
         Chunk compression: ``"zstd"`` (default), ``"lz4"`` or ``"none"``. Each flush makes a
-        chunk, so chunks are small; on float payloads zstd saves only a few percent, and
-        ``"none"`` makes a step about twice as cheap (see the change report).
+        chunk of one step, so chunks are small. Measured with 18 messages of 600 B per step:
+        zstd saves about 5 % on float64 payloads and 0 % on random bytes, and costs about
+        50 us per step more than ``"none"`` (about 180 us against 130 us per step in total).
     chunk_size
         A chunk is also closed when it grows beyond this many bytes without a flush.
     fsync
@@ -726,7 +727,7 @@ def _read_finalized(f: IO[bytes], path: Path) -> RunLog:
                 message.log_time,
                 message.publish_time,
                 message.sequence,
-            )  # fmt: skip
+            )
         )
     return log
 
@@ -742,7 +743,7 @@ def _read_stream(f: IO[bytes], path: Path) -> RunLog:
             log.messages.append(
                 RecordedMessage(
                     topic, name, data, record.data, record.log_time, record.publish_time, record.sequence
-                )  # fmt: skip
+                )
             )
         elif isinstance(record, Schema):
             schemas[record.id] = record
@@ -805,8 +806,13 @@ def recover(
                         continue
                     writer.start(profile="", library=_LIBRARY)
                 if isinstance(record, Message):
-                    writer.add_message(channel_ids[record.channel_id], record.log_time, record.data,
-                                       record.publish_time, record.sequence)  # fmt: skip
+                    writer.add_message(
+                        channel_ids[record.channel_id],
+                        record.log_time,
+                        record.data,
+                        record.publish_time,
+                        record.sequence,
+                    )
                     count += 1
                 elif isinstance(record, Schema):
                     if record.id not in schema_ids:
@@ -816,14 +822,17 @@ def recover(
                 elif isinstance(record, Channel):
                     if record.id not in channel_ids:
                         channel_ids[record.id] = writer.register_channel(
-                            record.topic, record.message_encoding, schema_ids[record.schema_id],
+                            record.topic,
+                            record.message_encoding,
+                            schema_ids[record.schema_id],
                             dict(record.metadata),
-                        )  # fmt: skip
+                        )
                 elif isinstance(record, Metadata):
                     writer.add_metadata(record.name, dict(record.metadata))
                 elif isinstance(record, Attachment):
-                    writer.add_attachment(record.create_time, record.log_time, record.name,
-                                          record.media_type, record.data)  # fmt: skip
+                    writer.add_attachment(
+                        record.create_time, record.log_time, record.name, record.media_type, record.data
+                    )
             if not started:
                 writer.start(profile="", library=_LIBRARY)
             writer.finish()

@@ -212,7 +212,7 @@ def test_round_trip_plain_mcap_reader(tmp_path):
 def test_round_trip_read_run(tmp_path):
     """read_run gives metadata, the scenario attachment, schemas, times and sequences back."""
     path = tmp_path / "run.mcap"
-    written = write_run(path, 200)
+    written = write_run(path, 200, flush_every=7)  # chunks of 7 steps this time
     log = read_run(path)
     assert not log.recovered and log.stop_reason is None
     assert log.metadata == {"run_id": "r-42", "scenario": "unit", "railvbi_version": __version__}

@@ -1,0 +1,773 @@
+"""Steps per second against train length: zenoh (one process per vehicle), inproc, and the floor.
+
+What it measures
+----------------
+The same train with N = 1, 2, 4, 8 and 16 vehicles: N ICE3 ``car2d`` coaches (``repeat = N``,
+spacing 25 m, front wheelset at -5 m, 4 contacts and 10 DOFs each) at 300 km/h over the two-span
+beam of ``scenarios/ice3-train-two-span-psd.toml`` (2 x 30 m, 30 elements per span, so the physics
+stays cheap and the transport dominates), German-low PSD irregularity, generalized-alpha with
+rho_inf = 0.8, dt = 1 ms, ``--steps`` steps. The scenario is written as a TOML file in a
+temporary folder. For each N, three series, measured next to each other:
+
+- ``zenoh``: ``railvbi.launch.run_embedded`` (what ``railvbi run --transport zenoh`` does): the
+  interface, the bridge and one process per vehicle, N + 2 processes, over Zenoh on loopback
+  (peer mode, star on the interface, scouting off). steps/s = ``steps / wall_time_s`` of the
+  interface's ``summary.json``: the time loop only (joining, setup and shutdown are left out).
+  It includes what the real interface does per step besides the transport: decoding and
+  checking every message, the solve, the history row and the MCAP recording of every message.
+- ``inproc``: ``railvbi.runner.run_scenario`` in this process, ``steps / wall_time_s`` of its
+  summary (time loop only).
+- ``floor``: the raw Zenoh lock-step floor, the same process layout and message pattern with no
+  physics. This script, started with ``--floor-worker``, runs one coordinator process
+  (listening) and N + 1 worker processes (N vehicles + 1 bridge) connecting to it, with the same
+  transport class (``railvbi.zenoh_transport.ZenohTransport``: callback into a
+  ``queue.SimpleQueue``, BLOCK publishers, ``make_config`` peer mode, scouting off) and the same
+  keys (``railvbi.messages.Keys``). Every payload has the byte size of the real message of that
+  sender, measured by encoding real ``railvbi.messages`` of the case: ``VehicleData`` (d 4,
+  u 10, a 10 doubles) per vehicle, ``BridgeData`` (d 4N, flexibility (4N)^2, uz and az 3
+  doubles) and ``Solution`` (lam and uf 4N each). The payload starts with the step number. The
+  steps are those of the real interface. Workers say hello until acknowledged (early messages
+  may be lost). Then the coordinator sends a start, which it repeats until every worker has
+  answered with its step-0 and step-1 messages, and the clock starts. After that there are
+  ``--steps`` rounds: the coordinator gathers the N + 1 messages of step s and broadcasts its
+  Solution-sized reply, and each worker, on that reply, publishes its message for s + 1. The
+  clock stops after the gather of the step ``steps + 1`` messages, as in
+  ``InterfaceNode.run``. The coordinator then sends a stop and each worker answers bye.
+
+Per N the measurements are interleaved (floor, zenoh, inproc, the order rotating from one repeat
+to the next) ``--repeats`` times. The table shows medians. Target (project acceptance): at 8
+vehicles the zenoh run reaches at least 50 % of the floor's steps/s.
+
+``--single-thread-runtime`` sets ``ZENOH_RUNTIME`` to a single tokio thread (``RUNTIME_SINGLE``)
+for every Zenoh process, floor and real run alike. ``--compare-runtimes`` measures both the
+default and the single-thread runtime per N, interleaved, and prints a table for each. Otherwise
+``ZENOH_RUNTIME`` is removed from the children's environment, so a value set in the shell does
+not skew the default runtime.
+
+Every child process has bounded waits (join, step and stop timeouts) and is ended by PID in a
+``finally`` block (SIGTERM, then SIGKILL); every Zenoh session is closed.
+
+Usage
+-----
+    python benchmarks/bench_scaling.py                      # N = 1,2,4,8,16, 1000 steps, 1 repeat
+    python benchmarks/bench_scaling.py --quick              # smoke test: N = 1,2,4, 200 steps
+    python benchmarks/bench_scaling.py --repeats 3 --json scaling.json --plot scaling.png
+    python benchmarks/bench_scaling.py --compare-runtimes   # default vs single-thread ZENOH_RUNTIME
+
+Exit status: 0 success (whether the target is met or not); 1 a run failed; 2 bad usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import gc
+import json
+import os
+import platform
+import queue
+import statistics
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from collections import defaultdict
+from pathlib import Path
+
+RUNTIME_SINGLE = (
+    "(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
+    "rx: (handover: app), net: (handover: app))"
+)
+TARGET_FRACTION = 0.5  # zenoh steps/s at 8 vehicles >= 50 % of the floor
+TARGET_N = 8
+SERIES = ("floor", "zenoh", "inproc")
+
+# floor wire header: step, sender index (-1 = coordinator); special steps below
+HEADER = struct.Struct("<qi")
+HELLO, START, STOP, BYE = -1, 0, -2, -3
+
+
+# ---------------------------------------------------------------------------------------------
+# the scenario
+
+
+def scenario_dict(n_vehicles: int, steps: int) -> dict:
+    """The case with ``n_vehicles`` coaches and ``steps`` steps, as the parsed TOML content."""
+    dt = 0.001
+    return {
+        "run": {
+            "dt": dt,
+            "speed": 83.3333,
+            "solver": "llm",
+            "integrator": "generalized-alpha",
+            "rho_inf": 0.8,
+            "duration": steps * dt,
+        },
+        "bridge": {
+            "kind": "beam",
+            "spans": [30.0, 30.0],
+            "EI": 1.0e11,
+            "mass": 12000.0,
+            "elements_per_span": 30,
+            "damping_ratio": 0.01,
+        },
+        "vehicles": [
+            {
+                "kind": "car2d",
+                "preset": "ice3",
+                "position": -5.0,
+                "repeat": int(n_vehicles),
+                "spacing": 25.0,
+            }
+        ],
+        "irregularity": {
+            "kind": "psd",
+            "spectrum": "german-low",
+            "wavelength_min": 1.0,
+            "wavelength_max": 80.0,
+            "n_bands": 2000,
+            "seed": 42,
+        },
+        "output": {"monitors": [15.0, 30.0, 45.0]},
+    }
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a valid TOML basic string
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"no TOML form for {value!r}")
+
+
+def to_toml(doc: dict) -> str:
+    """TOML text of ``doc``: tables of scalars and lists, and arrays of tables (lists of dicts)."""
+    lines: list[str] = []
+    for name, body in doc.items():
+        tables = body if isinstance(body, list) else [body]
+        for table in tables:
+            lines.append(f"[[{name}]]" if isinstance(body, list) else f"[{name}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+            lines.append("")
+    return "\n".join(lines)
+
+
+def write_scenario(folder: Path, n_vehicles: int, steps: int) -> Path:
+    """Write the case's TOML file into ``folder``; checks that it has ``steps`` steps."""
+    from railvbi.scenario import load_scenario
+
+    path = folder / f"scaling-{n_vehicles}.toml"
+    path.write_text(to_toml(scenario_dict(n_vehicles, steps)), encoding="utf-8")
+    sc = load_scenario(path)
+    if sc.n_steps() != steps:
+        raise RuntimeError(f"{path}: {sc.n_steps()} steps, expected {steps}")
+    return path
+
+
+def message_sizes(scenario_path: Path, run_id: str) -> dict:
+    """Byte sizes of the real per-step messages of the case (a mid-run step).
+
+    ``vehicle``: one ``VehicleData`` per vehicle slot (d, u, a; no flexibility or lam after
+    step 0); ``bridge``: ``BridgeData`` (d, the n_c x n_c flexibility, uz, az at the monitors);
+    ``solution``: the interface's ``Solution`` (lam, uf).
+    """
+    import numpy as np
+
+    from railvbi.messages import BridgeData, Solution, VehicleData
+    from railvbi.scenario import load_scenario
+
+    sc = load_scenario(scenario_path)
+    train = sc.build_train()
+    n_c, n_mon, step, dt = train.n_constraints, len(sc.monitors), 500, sc.run["dt"]
+    rng = np.random.default_rng(0)
+    empty = np.zeros(0)
+    vehicle = []
+    for k, v in enumerate(train.vehicles):
+        nc_k, ndof = train.slices[k].stop - train.slices[k].start, v.model.n_dof
+        msg = VehicleData(run_id=run_id, step=step, sender=f"vehicle{k}", sim_time=(step - 1) * dt,
+                          slot=k, d=rng.standard_normal(nc_k), flexibility=empty,
+                          u=rng.standard_normal(ndof), a=rng.standard_normal(ndof), lam=empty)  # fmt: skip
+        vehicle.append(len(msg.to_bytes()))
+    bridge = BridgeData(run_id=run_id, step=step, sender="bridge", sim_time=(step - 1) * dt,
+                        d=rng.standard_normal(n_c), flexibility=rng.standard_normal(n_c * n_c),
+                        uz=rng.standard_normal(n_mon), az=rng.standard_normal(n_mon))  # fmt: skip
+    sol = Solution(run_id=run_id, step=step, sender="interface", sim_time=step * dt,
+                   lam=rng.standard_normal(n_c), uf=rng.standard_normal(n_c))  # fmt: skip
+    return {
+        "contacts": n_c,
+        "vehicle": vehicle,
+        "bridge": len(bridge.to_bytes()),
+        "solution": len(sol.to_bytes()),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# the floor: child processes (``--floor-worker coordinator|vehicle|bridge``)
+
+
+class FloorError(RuntimeError):
+    """A floor process timed out or saw an unexpected message."""
+
+
+def _payload(step: int, index: int, size: int) -> bytes:
+    return HEADER.pack(step, index) + bytes(max(size - HEADER.size, 0))
+
+
+def floor_coordinator(a) -> int:
+    """Gather N + 1 messages per step, broadcast one Solution-sized payload; write the result."""
+    from railvbi.messages import Keys
+    from railvbi.zenoh_transport import ZenohTransport, make_config
+
+    keys = Keys(a.run_id)
+    n_workers = a.n_workers
+    t = ZenohTransport(make_config("peer", listen=[a.endpoint]))
+    try:
+        q: queue.SimpleQueue = queue.SimpleQueue()
+        t.subscribe(keys.vehicle_data_all, q, "vdata")
+        t.subscribe(keys.bridge_data, q, "bdata")
+        pub = t.publisher(keys.solution)
+        seen: dict[int, set[int]] = defaultdict(set)
+
+        def gather(step: int, timeout: float, resend: bytes | None = None) -> None:
+            deadline = time.monotonic() + timeout
+            next_resend = time.monotonic() + 0.5
+            got = seen[step]
+            while len(got) < n_workers:
+                now = time.monotonic()
+                if resend is not None and now >= next_resend:
+                    pub.put(resend)
+                    next_resend = now + 0.5
+                until = min(deadline, next_resend) if resend is not None else deadline
+                try:
+                    ev = q.get(timeout=max(until - now, 0.0))
+                except queue.Empty:
+                    if time.monotonic() >= deadline:
+                        raise FloorError(
+                            f"floor coordinator: {len(got)} of {n_workers} messages of step "
+                            f"{step} within {timeout:g} s"
+                        ) from None
+                    continue
+                s, i = HEADER.unpack_from(ev.payload)
+                if s == step or (step >= 0 and s > step):
+                    seen[s].add(i)  # a later step's message is kept for its own gather
+            del seen[step]
+
+        def solution(step: int) -> bytes:
+            return _payload(step, -1, a.size)
+
+        gather(HELLO, a.join_timeout)
+        start = solution(START)
+        pub.put(start)
+        gather(START, a.join_timeout, resend=start)  # every worker's step-0 data
+        t0 = time.perf_counter()
+        gather(1, a.step_timeout)
+        for step in range(1, a.steps + 1):
+            pub.put(solution(step))
+            gather(step + 1, a.step_timeout)
+        wall = time.perf_counter() - t0
+        stop = solution(STOP)
+        pub.put(stop)
+        byes = True
+        try:
+            gather(BYE, 5.0, resend=stop)
+        except FloorError:
+            byes = False  # the timing is complete; a worker that missed the stop times out
+        result = {"steps": a.steps, "wall_time_s": wall, "workers": n_workers, "byes": byes}
+        Path(a.result).write_text(json.dumps(result) + "\n")
+        return 0
+    except FloorError as exc:
+        print(exc, file=sys.stderr, flush=True)
+        return 1
+    finally:
+        t.close()
+
+
+def floor_worker(a) -> int:
+    """On each broadcast of step s, publish this participant's payload for step s + 1."""
+    from railvbi.messages import Keys
+    from railvbi.zenoh_transport import ZenohTransport, make_config
+
+    keys = Keys(a.run_id)
+    idx, size = a.index, a.size
+    key = keys.bridge_data if a.floor_worker == "bridge" else keys.vehicle_data(idx)
+    t = ZenohTransport(make_config("peer", connect=[a.endpoint]))
+    try:
+        q: queue.SimpleQueue = queue.SimpleQueue()
+        t.subscribe(keys.solution, q, "solution")
+        pub = t.publisher(key)
+        deadline = time.monotonic() + a.join_timeout
+        hello = _payload(HELLO, idx, size)
+        while True:  # hello until the start (early puts can be lost)
+            pub.put(hello)
+            try:
+                ev = q.get(timeout=0.2)
+            except queue.Empty:
+                if time.monotonic() > deadline:
+                    raise FloorError(
+                        f"floor worker {idx}: no start within {a.join_timeout:g} s"
+                    ) from None
+                continue
+            if HEADER.unpack_from(ev.payload)[0] == START:
+                break
+        pub.put(_payload(START, idx, size))
+        pub.put(_payload(1, idx, size))
+        step = 1
+        while True:
+            try:
+                ev = q.get(timeout=a.step_timeout)
+            except queue.Empty:
+                raise FloorError(
+                    f"floor worker {idx}: no broadcast of step {step} within {a.step_timeout:g} s"
+                ) from None
+            s = HEADER.unpack_from(ev.payload)[0]
+            if s == START:  # the coordinator did not get our step-0 data yet
+                if step == 1:
+                    pub.put(_payload(START, idx, size))
+                    pub.put(_payload(1, idx, size))
+                continue
+            if s == STOP:
+                pub.put(_payload(BYE, idx, size))
+                return 0
+            if s < step:
+                continue  # a duplicate
+            if s != step:
+                raise FloorError(f"floor worker {idx}: broadcast of step {s} while at step {step}")
+            step += 1
+            pub.put(_payload(step, idx, size))
+    except FloorError as exc:
+        print(exc, file=sys.stderr, flush=True)
+        return 1
+    finally:
+        t.close()
+
+
+def _stop_procs(procs: list[subprocess.Popen], grace: float = 3.0) -> None:
+    """End every still-running child by PID: SIGTERM, then SIGKILL after ``grace`` s."""
+    for p in procs:
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                p.terminate()
+    deadline = time.monotonic() + grace
+    for p in procs:
+        try:
+            p.wait(timeout=max(deadline - time.monotonic(), 0.01))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=5.0)
+
+
+def run_floor(scenario_path: Path, n_vehicles: int, steps: int, env: dict, workdir: Path,
+              join_timeout: float, step_timeout: float) -> dict:  # fmt: skip
+    """One floor measurement: coordinator + N vehicle workers + 1 bridge worker, as processes."""
+    from railvbi.launch import free_port
+
+    run_id = f"floor-{uuid.uuid4().hex[:8]}"  # as long as the real run's id (same sizes)
+    sizes = message_sizes(scenario_path, run_id)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    result = workdir / f"{run_id}.json"
+    log_path = workdir / f"{run_id}.log"
+    common = ["--endpoint", endpoint, "--run-id", run_id, "--join-timeout", str(join_timeout),
+              "--step-timeout", str(step_timeout)]  # fmt: skip
+    me = [sys.executable, str(Path(__file__).resolve()), "--floor-worker"]
+    n_workers = n_vehicles + 1
+    cmds = [me + ["coordinator", *common, "--n-workers", str(n_workers), "--steps", str(steps),
+                  "--size", str(sizes["solution"]), "--result", str(result)]]  # fmt: skip
+    cmds.append(me + ["bridge", *common, "--index", str(n_vehicles), "--size", str(sizes["bridge"])])
+    for k in range(n_vehicles):
+        cmds.append(me + ["vehicle", *common, "--index", str(k), "--size", str(sizes["vehicle"][k])])
+    procs: list[subprocess.Popen] = []
+    limit = time.monotonic() + join_timeout + steps * 0.05 + 30.0
+    with log_path.open("w") as log:
+        try:
+            for cmd in cmds:
+                procs.append(subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log,
+                                              stderr=subprocess.STDOUT, env=env))  # fmt: skip
+            while any(p.poll() is None for p in procs) and time.monotonic() < limit:
+                time.sleep(0.05)
+                if procs[0].poll() not in (None, 0):
+                    break  # the coordinator failed: stop the rest
+        finally:
+            _stop_procs(procs)
+    codes = [p.returncode for p in procs]
+    if codes[0] != 0 or not result.is_file():
+        tail = log_path.read_text()[-2000:]
+        raise RuntimeError(f"floor run N={n_vehicles} failed (exit codes {codes}):\n{tail}")
+    out = json.loads(result.read_text())
+    out["sizes"] = sizes
+    out["exit_codes"] = codes
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the real runs
+
+
+@contextlib.contextmanager
+def _environment(env: dict):
+    """``os.environ`` = ``env`` inside (``run_embedded`` starts its children with it)."""
+    saved = dict(os.environ)
+    os.environ.clear()
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+@contextlib.contextmanager
+def _stderr_to(path: Path):
+    """File descriptor 2 (this process's and the children's stderr) into ``path`` inside.
+
+    The children's stderr is then no terminal, so the interface draws no progress bar.
+    """
+    sys.stderr.flush()
+    saved = os.dup(2)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    try:
+        os.dup2(fd, 2)
+        yield
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(fd)
+
+
+def run_zenoh(scenario_path: Path, steps: int, env: dict, workdir: Path, join_timeout: float,
+              step_timeout: float) -> dict:  # fmt: skip
+    """One ``run_embedded`` run; the interface's summary.json."""
+    from railvbi.launch import run_embedded
+
+    run_id = f"bench-{uuid.uuid4().hex[:8]}"
+    out = workdir / run_id
+    log_path = workdir / f"{run_id}.log"
+    with _environment(env), _stderr_to(log_path):
+        code = run_embedded(scenario_path, (), out, run_id=run_id, join_timeout=join_timeout,
+                            step_timeout=step_timeout)  # fmt: skip
+    summary_path = out / "summary.json"
+    if code != 0 or not summary_path.is_file():
+        tail = log_path.read_text()[-2000:] if log_path.is_file() else ""
+        raise RuntimeError(f"zenoh run {scenario_path.name} failed (exit status {code}):\n{tail}")
+    s = json.loads(summary_path.read_text())
+    if s["steps"] != steps:
+        raise RuntimeError(f"zenoh run: {s['steps']} steps, expected {steps}")
+    for p in out.iterdir():  # the histories and run.mcap are not needed
+        if p.is_file():
+            p.unlink()
+    return {"steps": s["steps"], "wall_time_s": s["wall_time_s"], "setup_time_s": s["setup_time_s"]}
+
+
+def run_inproc(scenario_path: Path, steps: int) -> dict:
+    """One in-process run (``run_scenario``); its summary's time loop."""
+    from railvbi.runner import run_scenario
+    from railvbi.scenario import load_scenario
+
+    gc.collect()
+    res = run_scenario(load_scenario(scenario_path))
+    s = res.summary
+    if s["steps"] != steps:
+        raise RuntimeError(f"inproc run: {s['steps']} steps, expected {steps}")
+    return {"steps": s["steps"], "wall_time_s": s["wall_time_s"], "setup_time_s": s["setup_time_s"]}
+
+
+# ---------------------------------------------------------------------------------------------
+# reporting
+
+
+def environment() -> dict:
+    """What the numbers depend on besides the code."""
+    import numpy as np
+
+    from railvbi import __version__
+
+    try:
+        import zenoh
+
+        zver = getattr(zenoh, "__version__", None)
+    except ImportError:  # pragma: no cover - zenoh is a dependency
+        zver = None
+    if not zver:
+        from importlib.metadata import version
+
+        zver = version("eclipse-zenoh")
+    return {
+        "railvbi": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "eclipse_zenoh": zver,
+        "machine": platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "loadavg_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+    }
+
+
+def rate(run: dict) -> float:
+    """steps/s of one run (time loop only)."""
+    return run["steps"] / run["wall_time_s"]
+
+
+def print_table(title: str, sizes, med: dict, repeats: int) -> float | None:
+    """The table of one runtime; returns zenoh/floor at TARGET_N (None if not measured)."""
+    print(title)
+    header = (f"  {'N vehicles':>10} {'processes':>9} {'inproc steps/s':>15} {'zenoh steps/s':>14} "
+              f"{'floor steps/s':>14} {'zenoh/floor %':>14}")  # fmt: skip
+    print(header)
+    print("  " + "-" * (len(header) - 2))
+    for n in sizes:
+        m = med[n]
+        print(f"  {n:>10} {n + 2:>9} {m['inproc']:>15.0f} {m['zenoh']:>14.0f} {m['floor']:>14.0f} "
+              f"{100 * m['zenoh'] / m['floor']:>13.1f}%")  # fmt: skip
+    print(f"  (medians over {repeats} repeat(s); processes = interface/coordinator + bridge + N "
+          "vehicles; inproc is one process)")  # fmt: skip
+    if TARGET_N not in med:
+        print(f"Target  at {TARGET_N} vehicles: not measured (add {TARGET_N} to --sizes)")
+        return None
+    frac = med[TARGET_N]["zenoh"] / med[TARGET_N]["floor"]
+    print(f"Target  at {TARGET_N} vehicles zenoh is {100 * frac:.1f}% of the floor (target >= "
+          f"{100 * TARGET_FRACTION:.0f}%): {'MET' if frac >= TARGET_FRACTION else 'NOT MET'}")  # fmt: skip
+    return frac
+
+
+def plot(path: Path, sizes, medians: dict, steps: int) -> None:
+    """steps/s against N on log axes: floor, zenoh and inproc (dashed: single-thread runtime)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.0, 4.8), dpi=120)
+    colors = {"floor": "tab:gray", "zenoh": "tab:blue", "inproc": "tab:green"}
+    labels = {"floor": "Zenoh lock-step floor (no physics)", "zenoh": "zenoh (run_embedded)",
+              "inproc": "inproc (run_scenario)"}  # fmt: skip
+    for runtime, med in medians.items():
+        style = "-" if runtime == "default" else "--"
+        suffix = "" if len(medians) == 1 and runtime == "default" else f", {runtime} runtime"
+        for series in SERIES:
+            if series == "inproc" and runtime != next(iter(medians)):
+                continue  # inproc does not use Zenoh: drawn once
+            ys = [med[n][series] for n in sizes]
+            lab = labels[series] + ("" if series == "inproc" else suffix)
+            ax.plot(sizes, ys, style, marker="o", color=colors[series], label=lab)
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xticks(list(sizes), [str(n) for n in sizes])
+    ax.set_xlabel("vehicles N (one process each; N + 2 processes)")
+    ax.set_ylabel("steps / s")
+    ax.set_title(f"railvbi lock-step scaling ({steps} steps, dt = 1 ms, 30 elements per span)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# main
+
+
+def child_env(runtime: str) -> dict:
+    """The environment of the Zenoh child processes for ``runtime`` (default or single)."""
+    env = dict(os.environ)
+    env.pop("ZENOH_RUNTIME", None)
+    if runtime == "single":
+        env["ZENOH_RUNTIME"] = RUNTIME_SINGLE
+    return env
+
+
+def parse_sizes(text: str) -> list[int]:
+    sizes = sorted({int(x) for x in text.split(",") if x.strip()})
+    if not sizes or sizes[0] < 1:
+        raise ValueError("--sizes: a comma-separated list of integers >= 1")
+    return sizes
+
+
+def floor_main(argv) -> int:
+    p = argparse.ArgumentParser(prog="bench_scaling.py --floor-worker")
+    p.add_argument("--floor-worker", choices=("coordinator", "vehicle", "bridge"), required=True)
+    p.add_argument("--endpoint", required=True)
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--index", type=int, default=0)
+    p.add_argument("--n-workers", type=int, default=1)
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--size", type=int, required=True, help="payload size [bytes]")
+    p.add_argument("--result", help="coordinator: JSON result file")
+    p.add_argument("--join-timeout", type=float, default=60.0)
+    p.add_argument("--step-timeout", type=float, default=10.0)
+    a = p.parse_args(argv)
+    if a.floor_worker == "coordinator":
+        return floor_coordinator(a)
+    return floor_worker(a)
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(x == "--floor-worker" or x.startswith("--floor-worker=") for x in argv):
+        return floor_main(argv)
+    parser = argparse.ArgumentParser(
+        description="steps/s of the same train with N vehicles: zenoh (one process per vehicle), "
+        "inproc, and the raw Zenoh lock-step floor (same processes and message sizes, no "
+        "physics), interleaved per N; a table, a PNG plot and optionally JSON.",
+    )
+    parser.add_argument("--sizes", default="1,2,4,8,16",
+                        help="vehicle counts, comma-separated (default 1,2,4,8,16)")  # fmt: skip
+    parser.add_argument("--steps", type=int, default=1000, help="steps per run (default 1000)")
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="measurements of each series per N, interleaved; the table shows "
+                        "medians (default 1)")  # fmt: skip
+    parser.add_argument("--quick", action="store_true", help="smoke test: --sizes 1,2,4 --steps 200")
+    rt = parser.add_mutually_exclusive_group()
+    rt.add_argument("--single-thread-runtime", action="store_true",
+                    help=f"ZENOH_RUNTIME='{RUNTIME_SINGLE}' for every Zenoh process")  # fmt: skip
+    rt.add_argument("--compare-runtimes", action="store_true",
+                    help="measure floor and zenoh with the default and the single-thread runtime, "
+                    "interleaved")  # fmt: skip
+    parser.add_argument("--plot", type=Path, default=Path("scaling.png"),
+                        help="PNG plot path (default ./scaling.png)")  # fmt: skip
+    parser.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+    parser.add_argument("--json", type=Path, metavar="PATH", help="also write the numbers here")
+    parser.add_argument("--join-timeout", type=float, default=60.0, help="[s] (default 60)")
+    parser.add_argument("--step-timeout", type=float, default=10.0, help="[s] (default 10)")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.sizes, args.steps = "1,2,4", 200
+    try:
+        sizes = parse_sizes(args.sizes)
+    except ValueError as exc:
+        parser.error(str(exc))
+    if args.steps < 1:
+        parser.error("--steps must be >= 1")
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    if args.compare_runtimes:
+        runtimes = ["default", "single"]
+    else:
+        runtimes = ["single" if args.single_thread_runtime else "default"]
+    envs = {r: child_env(r) for r in runtimes}
+
+    env_info = environment()
+    print("railvbi scaling benchmark: zenoh vs inproc vs the raw Zenoh lock-step floor")
+    print(f"  case      : N x car2d 'ice3' (spacing 25 m, front wheelset at -5 m), N = "
+          f"{', '.join(map(str, sizes))}; 2 x 30 m beam, 30 elements per span")  # fmt: skip
+    print(f"  run       : v = 83.3333 m/s, dt = 1 ms, generalized-alpha rho_inf = 0.8, "
+          f"{args.steps} steps, german-low PSD")  # fmt: skip
+    print(f"  runtime   : {', '.join(runtimes)}"
+          f"{'' if runtimes == ['default'] else f' (single: ZENOH_RUNTIME={RUNTIME_SINGLE})'}")  # fmt: skip
+    load = env_info["loadavg_start"]
+    load_text = f", load avg {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}" if load else ""
+    print(f"  machine   : {env_info['cpu_count']} CPUs{load_text}; python {env_info['python']}, "
+          f"eclipse-zenoh {env_info['eclipse_zenoh']}")  # fmt: skip
+    print(f"  repeats   : {args.repeats} per N, interleaved (rotating order)", flush=True)
+
+    runs: dict = {r: {n: {s: [] for s in SERIES} for n in sizes} for r in runtimes}
+    msg_sizes: dict[int, dict] = {}
+    t_bench = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="bench-scaling-") as tmp:
+        workdir = Path(tmp)
+        try:
+            for n in sizes:
+                path = write_scenario(workdir, n, args.steps)
+                jobs = [(r, s) for r in runtimes for s in ("floor", "zenoh")] + [(runtimes[0], "inproc")]
+                for rep in range(args.repeats):
+                    k = rep % len(jobs)
+                    line = []
+                    for runtime, series in jobs[k:] + jobs[:k]:
+                        env = envs[runtime]
+                        if series == "floor":
+                            res = run_floor(path, n, args.steps, env, workdir, args.join_timeout,
+                                            args.step_timeout)  # fmt: skip
+                            msg_sizes[n] = res["sizes"]
+                        elif series == "zenoh":
+                            res = run_zenoh(path, args.steps, env, workdir, args.join_timeout,
+                                            args.step_timeout)  # fmt: skip
+                        else:
+                            res = run_inproc(path, args.steps)
+                        targets = runtimes if series == "inproc" else [runtime]
+                        for r in targets:  # inproc uses no Zenoh: one measurement for all
+                            runs[r][n][series].append(res)
+                        tag = (
+                            series if len(runtimes) == 1 or series == "inproc" else f"{series}/{runtime}"
+                        )
+                        line.append(f"{tag} {rate(res):7.0f}")
+                    print(f"  N = {n:2d} repeat {rep + 1}/{args.repeats}: " + "  ".join(line) + " steps/s",
+                          flush=True)  # fmt: skip
+        except RuntimeError as exc:
+            print(f"bench_scaling: {exc}", file=sys.stderr)
+            return 1
+    bench_s = time.perf_counter() - t_bench
+
+    medians = {
+        r: {n: {s: statistics.median(rate(x) for x in runs[r][n][s]) for s in SERIES} for n in sizes}
+        for r in runtimes
+    }
+    fractions = {}
+    for r in runtimes:
+        print()
+        label = "default runtime" if r == "default" else f"single-thread runtime ({RUNTIME_SINGLE})"
+        fractions[r] = print_table(f"steps/s, {args.steps} steps per run, Zenoh {label}:", sizes,
+                                   medians[r], args.repeats)  # fmt: skip
+    if len(runtimes) == 2:
+        print()
+        print("single-thread / default runtime:")
+        for n in sizes:
+            d, s = medians["default"][n], medians["single"][n]
+            print(
+                f"  N = {n:2d}: floor x{s['floor'] / d['floor']:.2f}, zenoh x{s['zenoh'] / d['zenoh']:.2f}"
+            )
+    print()
+    print("Message sizes [bytes] (floor payloads = real message sizes): "
+          + "; ".join(f"N={n}: vehicle {max(m['vehicle'])}, bridge {m['bridge']}, solution {m['solution']}"
+                      for n, m in msg_sizes.items()))  # fmt: skip
+    print(f"Benchmark time {bench_s:.1f} s", flush=True)
+
+    if not args.no_plot:
+        plot(args.plot, sizes, medians, args.steps)
+        print(f"Wrote {args.plot}")
+    if args.json:
+        out = {
+            "scenario": {n: scenario_dict(n, args.steps) for n in sizes},
+            "steps": args.steps,
+            "repeats": args.repeats,
+            "runtimes": {r: (RUNTIME_SINGLE if r == "single" else None) for r in runtimes},
+            "environment": {
+                **env_info,
+                "loadavg_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+            },
+            "message_sizes": msg_sizes,
+            "steps_per_s": {
+                r: {
+                    n: {
+                        s: {"runs": [rate(x) for x in runs[r][n][s]], "median": medians[r][n][s]}
+                        for s in SERIES
+                    }
+                    | {
+                        "processes": n + 2,
+                        "zenoh_over_floor": medians[r][n]["zenoh"] / medians[r][n]["floor"],
+                    }
+                    for n in sizes
+                }
+                for r in runtimes
+            },
+            "target": {
+                "n_vehicles": TARGET_N,
+                "min_zenoh_over_floor": TARGET_FRACTION,
+                "zenoh_over_floor": fractions,
+                "met": {r: (f is not None and f >= TARGET_FRACTION) for r, f in fractions.items()},
+            },
+            "benchmark_time_s": bench_s,
+        }
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+        print(f"Wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
