@@ -16,12 +16,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from railvbi.bridge.beam import BeamModel
 from railvbi.bridge.solver import BridgeSolver
-from railvbi.vehicle.solver import VehicleSolver
-
 from railvbi.integrator import IntegratorParams
 from railvbi.train import Train
+from railvbi.vehicle.solver import VehicleSolver
 
 from .llm import assemble_vehicle_flexibility, solve_interface
 

@@ -2,8 +2,9 @@
 
 import numpy as np
 import pytest
-from railvbi.bridge.beam import build_beam, natural_frequencies
 from reference.closed_forms import simply_supported_frequencies, two_equal_span_frequencies
+
+from railvbi.bridge.beam import build_beam, natural_frequencies
 
 EI, MASS = 8.323e9, 2303.0
 
