@@ -88,6 +88,26 @@ class BeamModel:
         dofs = np.where(held, 0, dofs)
         return dofs, vals
 
+    @property
+    def track_dofs(self) -> np.ndarray:
+        """Free DOFs that contacts can load (for the beam: all of them)."""
+        return np.arange(self.n_dof)
+
+    monitor_components = ("z",)
+
+    def contact_rows(self, x, kinds=None, offsets=None) -> tuple[np.ndarray, np.ndarray]:
+        """W^B rows of contacts at ``x`` of the given kinds: the beam carries vertical contacts
+        on its centre line only (lateral offsets have no effect in the vertical plane)."""
+        if kinds is not None and any(k != "z" for k in kinds):
+            raise ValueError("the 2D beam carries vertical contacts only; use a 3D bridge")
+        return self.interpolation(x)
+
+    def monitor_rows(self, x, component: str = "z") -> tuple[np.ndarray, np.ndarray]:
+        """Interpolation rows of the deck displacement ``component`` at ``x``."""
+        if component != "z":
+            raise ValueError(f"the 2D beam has no {component!r} displacement")
+        return self.interpolation(x)
+
     def interpolation_matrix(self, x) -> sp.csc_matrix:
         """W^B for contacts at ``x``: sparse (n_dof, len(x)), one Hermite column per contact."""
         dofs, vals = self.interpolation(x)

@@ -23,9 +23,8 @@ class BridgeNode(Participant):
         """Build the bridge model and solver from the scenario."""
         sc = self.scenario
         train = sc.build_train()
-        self.solver = BridgeSolver(sc.build_bridge(), sc.integrator_params, train.contact_x0,
-                                   sc.run["speed"], train.load_x0, train.load_forces,
-                                   [m.x for m in sc.monitors])  # fmt: skip
+        self.solver = BridgeSolver.for_train(sc.build_bridge(), sc.integrator_params, train,
+                                             sc.run["speed"], [m.x for m in sc.monitors])
         self.dt = sc.run["dt"]
 
     @property

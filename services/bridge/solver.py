@@ -17,6 +17,7 @@ F^B uses the flexibility Khat^-1 restricted to the track DOFs, computed once (me
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from railvbi.integrator import IntegratorParams, LinearIntegrator, State
 
@@ -34,6 +35,12 @@ class BridgeSolver:
     speed : train speed [m/s]
     load_x0, load_P : initial positions [m] and magnitudes [N, downward] of moving forces
     monitor_x : monitor positions along the bridge [m]
+    contact_kinds, contact_y : per constrained contact "z" (vertical) or "y" (lateral) and its
+        lateral offset from the track centre line [m] (default: vertical on the centre line)
+
+    The model provides ``contact_rows(x, kinds, offsets) -> (dofs, vals)`` (one row of W^B per
+    contact, held DOFs as index 0 / value 0), ``monitor_rows(x, component)``,
+    ``monitor_components`` and ``track_dofs``.
     """
 
     def __init__(
@@ -45,6 +52,8 @@ class BridgeSolver:
         load_x0=(),
         load_P=(),
         monitor_x=(),
+        contact_kinds=None,
+        contact_y=None,
     ):
         self.model = model
         self.params = params
@@ -53,12 +62,27 @@ class BridgeSolver:
         self.speed = float(speed)
         self.load_x0 = np.asarray(load_x0, dtype=float)
         self.load_P = np.asarray(load_P, dtype=float)
-        self._mon_dofs, self._mon_vals = model.interpolation(np.asarray(monitor_x, dtype=float))
-        # Khat^-1 on the track DOFs (for the beam: every free DOF), once per run.
-        self.G = self.integrator.solve(np.eye(model.n_dof))
+        n_c = self.contact_x0.size
+        self.contact_kinds = tuple(contact_kinds) if contact_kinds is not None else ("z",) * n_c
+        self.contact_y = np.zeros(n_c) if contact_y is None else np.asarray(contact_y, float)
+        mx = np.asarray(monitor_x, dtype=float)
+        self._mon = [model.monitor_rows(mx, c) for c in model.monitor_components]
+        # Khat^-1 on the track DOFs (the DOFs contacts can load), once per run.
+        track = np.asarray(model.track_dofs)
+        self._tpos = -np.ones(model.n_dof, dtype=int)
+        self._tpos[track] = np.arange(track.size)
+        E = np.zeros((model.n_dof, track.size))
+        E[track, np.arange(track.size)] = 1.0
+        self.G = self.integrator.solve(E)[track]
         self.state: State | None = None
         self._pending: tuple | None = None
         self._rows_block, self._rows = -1, None
+
+    @classmethod
+    def for_train(cls, model, params: IntegratorParams, train, speed: float, monitor_x=()):
+        """The bridge solver for every contact and moving load of ``train`` (a Train)."""
+        return cls(model, params, train.contact_x0, speed, train.load_x0, train.load_forces,
+                   monitor_x, train.contact_kinds, train.contact_y)  # fmt: skip
 
     @property
     def n_contacts(self) -> int:
@@ -77,7 +101,9 @@ class BridgeSolver:
         """External load F(t) on the bridge at ``step`` from moving constant forces [N]."""
         F = np.zeros(self.model.n_dof)
         if self.load_P.size:
-            dofs, vals = self.model.interpolation(self.load_x0 + self.speed * self.time(step))
+            n = self.load_x0.size
+            dofs, vals = self.model.contact_rows(self.load_x0 + self.speed * self.time(step),
+                                                 ("z",) * n, np.zeros(n))  # fmt: skip
             np.add.at(F, dofs, -vals * self.load_P[:, None])
         return F
 
@@ -93,8 +119,10 @@ class BridgeSolver:
             first = block * self.ROW_BLOCK
             steps = np.arange(first, first + self.ROW_BLOCK)
             x = self.contact_x0[None, :] + self.speed * (steps[:, None] * self.params.dt)
-            dofs, vals = self.model.interpolation(x.ravel())
-            shape = (self.ROW_BLOCK, self.n_contacts, 4)
+            reps = self.ROW_BLOCK
+            dofs, vals = self.model.contact_rows(x.ravel(), self.contact_kinds * reps,
+                                                 np.tile(self.contact_y, reps))  # fmt: skip
+            shape = (self.ROW_BLOCK, self.n_contacts, dofs.shape[1])
             self._rows = (dofs.reshape(shape), vals.reshape(shape))
             self._rows_block = block
         i = step - block * self.ROW_BLOCK
@@ -102,7 +130,10 @@ class BridgeSolver:
 
     def contact_matrix(self, step: int):
         """W^B at ``step`` as a sparse (n_dof, n_contacts) matrix."""
-        return self.model.interpolation_matrix(self.contact_positions(step))
+        dofs, vals = self.contact_rows(step)
+        cols = np.repeat(np.arange(self.n_contacts), dofs.shape[1])
+        return sp.csc_matrix((vals.ravel(), (dofs.ravel(), cols)),
+                             shape=(self.model.n_dof, self.n_contacts))  # fmt: skip
 
     def initialize(self) -> None:
         """Set the bridge at rest (displacements from the dead-load equilibrium).
@@ -136,10 +167,11 @@ class BridgeSolver:
         F = np.zeros((n_c, n_c))
         on = np.flatnonzero(np.any(vals != 0.0, axis=1))  # contacts on the bridge
         if on.size:
-            dn, vn = dofs[on].ravel(), vals[on]
-            Gs = self.G[np.ix_(dn, dn)] * vn.ravel()[None, :]  # G W columns, 4 rows per contact
-            Gs = Gs.reshape(4 * on.size, on.size, 4).sum(axis=2)
-            F[np.ix_(on, on)] = (Gs.reshape(on.size, 4, on.size) * vn[:, :, None]).sum(axis=1)
+            w = dofs.shape[1]
+            dn, vn = self._tpos[dofs[on].ravel()], vals[on]
+            Gs = self.G[np.ix_(dn, dn)] * vn.ravel()[None, :]  # G W columns, w rows per contact
+            Gs = Gs.reshape(w * on.size, on.size, w).sum(axis=2)
+            F[np.ix_(on, on)] = (Gs.reshape(on.size, w, on.size) * vn[:, :, None]).sum(axis=1)
         self._pending = (du_free, dofs, vals)
         return d, F
 
@@ -165,7 +197,8 @@ class BridgeSolver:
         self._pending = None
 
     def monitors(self) -> tuple[np.ndarray, np.ndarray]:
-        """Vertical displacement [m] and acceleration [m/s^2] at the monitor positions."""
-        u = (self._mon_vals * self.state.u[self._mon_dofs]).sum(axis=1)
-        a = (self._mon_vals * self.state.a[self._mon_dofs]).sum(axis=1)
+        """Vertical displacement [m] and acceleration [m/s^2] at the monitor positions (3D
+        bridges: vertical then lateral, one block per component)."""
+        u = np.concatenate([(v * self.state.u[d]).sum(axis=1) for d, v in self._mon])
+        a = np.concatenate([(v * self.state.a[d]).sum(axis=1) for d, v in self._mon])
         return u, a

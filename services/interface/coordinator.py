@@ -12,7 +12,6 @@ so the three solvers can be compared number for number.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,7 +41,7 @@ class Simulation:
     bridge_model : the assembled bridge
     params : integrator coefficients
     speed : train speed [m/s]
-    profile : rail irregularity r(x) [m], a callable of an array of positions [m]
+    track : the rail irregularities (``railvbi.track.TrackIrregularity``)
     monitor_x : monitor positions along the bridge [m]
     n_steps : number of steps to run (the irregularity at the contacts is tabulated for them)
     """
@@ -53,7 +52,7 @@ class Simulation:
         bridge_model: BeamModel,
         params: IntegratorParams,
         speed: float,
-        profile: Callable[[np.ndarray], np.ndarray],
+        track,
         monitor_x,
         n_steps: int,
     ):
@@ -66,15 +65,13 @@ class Simulation:
         self.vehicles = [
             VehicleSolver(v.model, params) if v.model.is_constrained else None for v in train.vehicles
         ]
-        self.bridge = BridgeSolver(
-            bridge_model, params, train.contact_x0, speed, train.load_x0, train.load_forces, monitor_x
-        )
+        self.bridge = BridgeSolver.for_train(bridge_model, params, train, speed, monitor_x)
         self.FV = assemble_vehicle_flexibility(
             [v.flexibility for v in self.vehicles if v is not None],
             [s for v, s in zip(self.vehicles, self.slices, strict=True) if v is not None],
             self.n_c,
         )
-        self.r_before, self.r_table = contact_rail(profile, train.contact_x0, speed, params.dt, n_steps)
+        self.r_before, self.r_table = contact_rail(track, train, speed, params.dt, n_steps)
         self.lam = np.zeros(self.n_c)
 
     def initialize(self) -> np.ndarray:
@@ -117,9 +114,11 @@ class Simulation:
         return 0
 
 
-def contact_rail(profile, contact_x0, speed: float, dt: float, n_steps: int):
-    """Rail irregularity under every contact: (r at t = -dt, table for steps 0..n_steps) [m]."""
-    table = rail_at_contacts(profile, np.asarray(contact_x0) - speed * dt, speed, dt, n_steps + 1)
+def contact_rail(track, train: Train, speed: float, dt: float, n_steps: int):
+    """Rail irregularity under every constrained contact of ``train``:
+    (r at t = -dt, table for steps 0..n_steps) [m]; ``track`` is a TrackIrregularity."""
+    table = track.at_contacts_grid(train.contact_x0 - speed * dt, train.contact_kinds,
+                                   train.contact_y, speed * dt, n_steps + 2)  # fmt: skip
     return table[0], table[1:]
 
 
@@ -127,19 +126,3 @@ def initial_rail_rates(r_before: np.ndarray, r_table: np.ndarray, dt: float):
     """r, dr/dt and d2r/dt2 under the contacts at t = 0 (central differences over one step)."""
     r0, r_next = r_table[0], r_table[1]
     return r0, (r_next - r_before) / (2 * dt), (r_next - 2 * r0 + r_before) / dt**2
-
-
-def rail_at_contacts(profile, contact_x0, speed: float, dt: float, n_steps: int) -> np.ndarray:
-    """r at every contact for steps 0..n_steps, shape (n_steps + 1, n_c) [m], tabulated once."""
-    contact_x0 = np.asarray(contact_x0, dtype=float)
-    on_grid = getattr(profile, "on_grid", None)
-    if on_grid is not None:  # spectral profiles: fast evaluation on each contact's uniform grid
-        cols = [on_grid(x0, speed * dt, n_steps + 1) for x0 in contact_x0]
-        return np.column_stack(cols) if cols else np.zeros((n_steps + 1, 0))
-    t = np.arange(n_steps + 1) * dt
-    table = np.empty((n_steps + 1, contact_x0.size))
-    chunk = 512
-    for i in range(0, n_steps + 1, chunk):
-        x = contact_x0[None, :] + speed * t[i : i + chunk, None]
-        table[i : i + chunk] = np.asarray(profile(x.ravel()), dtype=float).reshape(x.shape)
-    return table

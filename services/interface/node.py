@@ -129,8 +129,7 @@ class InterfaceNode:
         sol_pub = t.publisher(k.solution)
         t_setup = time.perf_counter()
         sc = self.scenario
-        profile = sc.build_profile()
-        r_before, r_table = contact_rail(profile, self.train.contact_x0, sc.run["speed"], self.dt,
+        r_before, r_table = contact_rail(sc.build_track(), self.train, sc.run["speed"], self.dt,
                                          self.n_steps)  # fmt: skip
         r0, rate, accel = initial_rail_rates(r_before, r_table, self.dt)
 

@@ -28,6 +28,8 @@ class VehicleModel:
     W : contact matrix (n_dof, n_contacts); column j is the DOF combination that contact j follows
     contact_offsets : distance of each contact behind the front contact [m]
     loads : for ``moving_force`` only: the constant axle loads [N, downward] (no DOFs, no W)
+    contact_kinds : per contact "z" (vertical) or "y" (lateral); empty = all vertical
+    contact_y : per contact lateral offset from the track centre line [m]; None = all 0
     """
 
     kind: str
@@ -39,6 +41,18 @@ class VehicleModel:
     W: np.ndarray
     contact_offsets: np.ndarray
     loads: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    contact_kinds: tuple[str, ...] = ()
+    contact_y: np.ndarray | None = None
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """Kind of each contact: "z" (vertical, the default) or "y" (lateral)."""
+        return self.contact_kinds or ("z",) * self.n_contacts
+
+    @property
+    def lateral_offsets(self) -> np.ndarray:
+        """Lateral offset of each contact from the track centre line [m] (default 0)."""
+        return np.zeros(self.n_contacts) if self.contact_y is None else np.asarray(self.contact_y)
 
     @property
     def n_dof(self) -> int:

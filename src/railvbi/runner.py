@@ -103,7 +103,7 @@ def run_scenario(
     n_steps = sc.n_steps(train)
     t_setup = time.perf_counter()
     sim = Simulation(train, sc.build_bridge(), sc.integrator_params, sc.run["speed"],
-                     sc.build_profile(), [m.x for m in sc.monitors], n_steps)  # fmt: skip
+                     sc.build_track(), [m.x for m in sc.monitors], n_steps)  # fmt: skip
     sim.initialize()
     stepper, obj = make_stepper(sim, solver, sc)
     cols = history_columns(train, sc.monitors)

@@ -257,6 +257,10 @@ class Scenario:
         """The vertical rail irregularity r(x) [m] (approach and bridge alike)."""
         return _build_profile(self.irregularity, self.base_dir, self.path)
 
+    def build_track(self) -> track.TrackIrregularity:
+        """All rail irregularities of the track (vertical only so far)."""
+        return track.TrackIrregularity(vertical=self.build_profile())
+
 
 def _build_vehicle(v: dict) -> VehicleModel:
     if v["kind"] == "moving_force":

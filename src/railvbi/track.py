@@ -696,3 +696,49 @@ def load_profile_csv(path: str | os.PathLike[str]) -> TabulatedProfile:
             f"{name}: line {last}: end of file after {len(xs)} data row(s); at least 2 are needed"
         )
     return TabulatedProfile(x=np.array(xs), r=np.array(rs))
+
+
+@dataclass(frozen=True)
+class TrackIrregularity:
+    """The three irregularities of one track, running from the approach over the bridge.
+
+    Each component is a profile r(x) [m, or rad for cross-level]. A contact constraint sees
+    (method.md §6):
+
+    - vertical at lateral offset e from the track centre line (e > 0: left rail):
+      ``r_v(x) + e r_c(x)`` (cross-level as an angle; e = 0 for the centre line of 2D vehicles);
+    - lateral: ``r_a(x)`` (alignment).
+    """
+
+    vertical: object = FlatProfile()
+    alignment: object = FlatProfile()
+    crosslevel: object = FlatProfile()
+
+    def component_grid(self, name: str, start: float, step: float, n: int) -> np.ndarray:
+        """Component ``name`` on the grid start + i step, i = 0..n-1 [m or rad]."""
+        prof = getattr(self, name)
+        if isinstance(prof, FlatProfile):
+            return np.zeros(n)
+        on_grid = getattr(prof, "on_grid", None)
+        if on_grid is not None:  # spectral profiles: fast evaluation on a uniform grid
+            return on_grid(start, step, n)
+        return np.asarray(prof(start + step * np.arange(n)), dtype=float)
+
+    def at_contacts_grid(self, x0, kinds, offsets, step: float, n: int) -> np.ndarray:
+        """r under contacts starting at ``x0`` and moving ``step`` per row: (n, n_contacts).
+
+        ``kinds``: "z" (vertical at lateral offset ``offsets[j]``) or "y" (lateral) per contact.
+        """
+        cols = []
+        for x, kind, e in zip(np.asarray(x0, float), kinds, np.asarray(offsets, float),
+                              strict=True):  # fmt: skip
+            if kind == "y":
+                cols.append(self.component_grid("alignment", x, step, n))
+            elif kind == "z":
+                r = self.component_grid("vertical", x, step, n)
+                if e != 0.0 and not isinstance(self.crosslevel, FlatProfile):
+                    r = r + e * self.component_grid("crosslevel", x, step, n)
+                cols.append(r)
+            else:
+                raise ValueError(f"unknown contact kind {kind!r} (expected 'z' or 'y')")
+        return np.column_stack(cols) if cols else np.zeros((n, 0))

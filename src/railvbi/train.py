@@ -54,6 +54,17 @@ class Train:
         return np.concatenate(xs) if xs else np.zeros(0)
 
     @property
+    def contact_kinds(self) -> tuple[str, ...]:
+        """Kind of every constrained contact ("z" vertical, "y" lateral), global order."""
+        return tuple(k for v in self.vehicles if v.model.is_constrained for k in v.model.kinds)
+
+    @property
+    def contact_y(self) -> np.ndarray:
+        """Lateral offset of every constrained contact from the track centre line [m]."""
+        ys = [v.model.lateral_offsets for v in self.vehicles if v.model.is_constrained]
+        return np.concatenate(ys) if ys else np.zeros(0)
+
+    @property
     def load_x0(self) -> np.ndarray:
         """Start positions of all moving-force loads [m]."""
         xs = [v.contact_x0 for v in self.vehicles if not v.model.is_constrained]
