@@ -82,10 +82,19 @@ class InterfaceNode:
         self.step = 0
         self._reply_pubs: dict = {}
         self._early: list = []  # data of a later step that arrived during a gather
+        self.interrupted = False  # set by a signal handler; acted on between waits
+
+    POLL = 0.25  # [s] longest wait before looking at ``interrupted``
+    ABORT_LINGER = 0.3  # [s] pause after publishing an ABORT
 
     def log(self, text: str) -> None:
         """A line for people."""
         self._log(f"[interface] {text}")
+
+    def _check_interrupt(self) -> None:
+        """SIGINT/SIGTERM arrive as a flag, acted on here, outside the recorder's calls."""
+        if self.interrupted:
+            raise KeyboardInterrupt
 
     # -- recording and publishing -------------------------------------------------------------
     def _record(self, key: str, payload: bytes, step: int) -> None:
@@ -112,6 +121,7 @@ class InterfaceNode:
         except Exception:  # the transport may be what failed; the caller reports the cause
             pass
         self.log(f"abort: {reason}")
+        time.sleep(self.ABORT_LINGER)  # let the ABORT reach everyone before our token vanishes
         return RunFailed(f"interface: {reason}", lost, self.step)
 
     # -- the run ---------------------------------------------------------------------------------
@@ -205,8 +215,9 @@ class InterfaceNode:
                 self._publish(*resend)
                 next_resend = now + 0.5
             until = min(deadline, next_resend) if resend is not None else deadline
+            self._check_interrupt()
             try:
-                ev = q.get(timeout=max(until - now, 0.0))
+                ev = q.get(timeout=min(max(until - now, 0.0), self.POLL))
             except queue.Empty:
                 if time.monotonic() >= deadline:
                     lost = what.rsplit(" from ", 1)[-1] if " from " in what else ""
@@ -296,8 +307,9 @@ class InterfaceNode:
             if remaining <= 0:
                 missing = [n for n in self.names if n not in self.assigned or n not in self.alive]
                 raise self._join_timeout(missing)
+            self._check_interrupt()
             try:
-                ev = q.get(timeout=remaining)
+                ev = q.get(timeout=min(remaining, self.POLL))
             except queue.Empty:
                 continue
             if ev.tag == "join":

@@ -197,6 +197,13 @@ def _interface(args, sc, run_id, transport) -> int:
     progress = None if args.quiet and not args.progress else Progress(
         f"{Path(args.scenario).name} (zenoh)")  # fmt: skip
     node = InterfaceNode(transport, sc, run_id, recorder, _timeouts(args), progress, _log)
+
+    def on_signal(signum, frame):  # acted on by the node between waits, never inside a write
+        node.interrupted = True
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
     try:
         result = node.run()
     except KeyboardInterrupt:

@@ -56,6 +56,7 @@ class Participant:
     """
 
     role = ""
+    ABORT_GRACE = 0.5  # [s] to wait for a queued ABORT when the interface's token vanishes
 
     def __init__(self, transport: Transport, scenario: Scenario, run_id: str,
                  requested_slot: int = -1, timeouts: Timeouts = Timeouts(), log=None):  # fmt: skip
@@ -165,10 +166,25 @@ class Participant:
                                 f"(step {self.step})", "interface", self.step) from None  # fmt: skip
             if ev.tag == "alive":
                 if ev.alive is False:
-                    raise RunFailed(f"{self.name}: lost participant interface at step {self.step}",
-                                    "interface", self.step)  # fmt: skip
+                    self._abort_or_lost(q)
                 continue
             return ev
+
+    def _abort_or_lost(self, q: queue.SimpleQueue) -> None:
+        """The interface's token vanished: an ABORT it sent just before may still be queued
+        (samples and liveliness changes are not ordered); report that, else the lost interface."""
+        deadline = time.monotonic() + self.ABORT_GRACE
+        while (remaining := deadline - time.monotonic()) > 0:
+            try:
+                ev = q.get(timeout=remaining)
+            except queue.Empty:
+                break
+            if ev.tag == "control":
+                ctl = self._decode(Control, ev)
+                raise RunFailed(f"{self.name}: run aborted by the interface at step {ctl.step}: "
+                                f"{ctl.reason}", ctl.lost_participant, ctl.step)  # fmt: skip
+        raise RunFailed(f"{self.name}: lost participant interface at step {self.step}",
+                        "interface", self.step)  # fmt: skip
 
     def _join(self, q: queue.SimpleQueue) -> None:
         hello = Join(run_id=self.run_id, step=0, sender=self.instance_id, sim_time=0.0,
