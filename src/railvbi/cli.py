@@ -1,4 +1,4 @@
-"""The ``railvbi`` command: run, modes, plot.
+"""The ``railvbi`` command: run, modes, plot, replay, service.
 
 Exit status: 0 success, 1 a run that failed (e.g. no convergence), 2 bad input or usage,
 130 interrupted. Errors are one line on stderr; never a traceback for bad input.
@@ -121,6 +121,13 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_replay(args) -> int:
+    """railvbi replay LOG.mcap [--json] [--export DIR] [--verify] [--republish [options]]."""
+    from railvbi.replay import run_cli
+
+    return run_cli(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with all subcommands."""
     p = argparse.ArgumentParser(prog="railvbi", description="Railway vehicle-bridge interaction "
@@ -166,6 +173,27 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="PNG plots of a run's output folder")
     pl.add_argument("dir")
     pl.set_defaults(func=cmd_plot)
+
+    rp = sub.add_parser("replay", help="summarize, export, verify or republish a run (run.mcap)")
+    rp.add_argument("log", help="run file (run.mcap) of a `run --transport zenoh` run")
+    rp.add_argument("--json", action="store_true", help="print the results as JSON")
+    rp.add_argument("--export", metavar="DIR", help="rebuild histories.csv and summary.json in DIR")
+    rp.add_argument("--verify", action="store_true",
+                    help="re-run the scenario in this process and compare every message")  # fmt: skip
+    rp.add_argument("--republish", action="store_true",
+                    help="publish the recorded messages on Zenoh at the recorded pace")  # fmt: skip
+    rp.add_argument("--rate", help="republish: speed-up factor (2 = twice as fast; 0 or max = "
+                    "as fast as possible; default 1)")  # fmt: skip
+    rp.add_argument("--connect", action="append", metavar="ENDPOINT",
+                    help="republish: Zenoh endpoint to connect to (repeatable)")  # fmt: skip
+    rp.add_argument("--listen", action="append", metavar="ENDPOINT",
+                    help="republish: Zenoh endpoint to listen on (repeatable)")  # fmt: skip
+    rp.add_argument("--mode", choices=("peer", "client"), default="peer", help="republish: Zenoh mode")
+    rp.add_argument("--config", help="republish: Zenoh config file (JSON5)")
+    rp.add_argument("--prefix", help="republish: replaces railvbi/<run> in every key")
+    rp.add_argument("--wait-subscribers", type=float, default=1.0, metavar="SECONDS",
+                    help="republish: wait this long for subscribers first (default 1)")  # fmt: skip
+    rp.set_defaults(func=cmd_replay)
     return p
 
 

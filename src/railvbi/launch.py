@@ -47,10 +47,14 @@ class RunRecorder:
 
         self.dt = scenario.run["dt"]
         meta = {"run_id": run_id, "scenario_sha256": scenario.digest(),
-                "scenario_file": Path(scenario.path).name, "railvbi_version": __version__,
-                "overrides": "\n".join(overrides), "transport": "zenoh", "solver": "llm"}  # fmt: skip
-        self.recorder = Recorder(path, metadata=meta,
-                                 attachments={"scenario.toml": scenario_text.encode()})  # fmt: skip
+                "scenario_file": Path(scenario.path).name, "scenario_path": str(scenario.path),
+                "railvbi_version": __version__, "overrides": "\n".join(overrides),
+                "transport": "zenoh", "solver": "llm"}  # fmt: skip
+        attachments = {"scenario.toml": scenario_text.encode()}
+        irr = scenario.irregularity
+        if irr["kind"] == "file":  # the profile too, so that the log alone reproduces the run
+            attachments["irregularity.csv"] = (Path(scenario.base_dir) / irr["path"]).read_bytes()
+        self.recorder = Recorder(path, metadata=meta, attachments=attachments)
         self._lock = threading.Lock()
 
     def record(self, key: str, payload: bytes, step: int) -> None:
