@@ -54,7 +54,8 @@ Usage
     python benchmarks/bench_scaling.py --repeats 3 --json scaling.json --plot scaling.png
     python benchmarks/bench_scaling.py --compare-runtimes   # default vs single-thread ZENOH_RUNTIME
 
-Exit status: 0 success (whether the target is met or not); 1 a run failed; 2 bad usage.
+Exit status: 0 success (whether the target is met or not); 1 a run failed (the sizes completed
+before it are still reported); 2 bad usage.
 """
 
 from __future__ import annotations
@@ -190,9 +191,10 @@ def message_sizes(scenario_path: Path, run_id: str) -> dict:
     vehicle = []
     for k, v in enumerate(train.vehicles):
         nc_k, ndof = train.slices[k].stop - train.slices[k].start, v.model.n_dof
+        u, a = rng.standard_normal(ndof), rng.standard_normal(ndof)
         msg = VehicleData(run_id=run_id, step=step, sender=f"vehicle{k}", sim_time=(step - 1) * dt,
-                          slot=k, d=rng.standard_normal(nc_k), flexibility=empty,
-                          u=rng.standard_normal(ndof), a=rng.standard_normal(ndof), lam=empty)  # fmt: skip
+                          slot=k, d=rng.standard_normal(nc_k), flexibility=empty, u=u, a=a,
+                          lam=empty)  # fmt: skip
         vehicle.append(len(msg.to_bytes()))
     bridge = BridgeData(run_id=run_id, step=step, sender="bridge", sim_time=(step - 1) * dt,
                         d=rng.standard_normal(n_c), flexibility=rng.standard_normal(n_c * n_c),
@@ -513,25 +515,42 @@ def rate(run: dict) -> float:
     return run["steps"] / run["wall_time_s"]
 
 
-def print_table(title: str, sizes, med: dict, repeats: int) -> float | None:
-    """The table of one runtime; returns zenoh/floor at TARGET_N (None if not measured)."""
+def paired_fraction(runs_n: dict) -> float:
+    """Median over the repeats of zenoh/floor, each from the runs made next to each other."""
+    return statistics.median(
+        rate(z) / rate(f) for z, f in zip(runs_n["zenoh"], runs_n["floor"], strict=True)
+    )
+
+
+def print_table(title: str, sizes, med: dict, runs: dict, repeats: int) -> float | None:
+    """The table of one runtime; returns zenoh/floor at TARGET_N (None if not measured).
+
+    With more than one repeat, a last column gives the paired ratio (``paired_fraction``).
+    """
     print(title)
     header = (f"  {'N vehicles':>10} {'processes':>9} {'inproc steps/s':>15} {'zenoh steps/s':>14} "
               f"{'floor steps/s':>14} {'zenoh/floor %':>14}")  # fmt: skip
+    if repeats > 1:
+        header += f" {'paired %':>9}"
     print(header)
     print("  " + "-" * (len(header) - 2))
     for n in sizes:
         m = med[n]
-        print(f"  {n:>10} {n + 2:>9} {m['inproc']:>15.0f} {m['zenoh']:>14.0f} {m['floor']:>14.0f} "
-              f"{100 * m['zenoh'] / m['floor']:>13.1f}%")  # fmt: skip
+        line = (f"  {n:>10} {n + 2:>9} {m['inproc']:>15.0f} {m['zenoh']:>14.0f} {m['floor']:>14.0f} "
+                f"{100 * m['zenoh'] / m['floor']:>13.1f}%")  # fmt: skip
+        if repeats > 1:
+            line += f" {100 * paired_fraction(runs[n]):>8.1f}%"
+        print(line)
+    note = "; paired % = median of the per-repeat zenoh/floor" if repeats > 1 else ""
     print(f"  (medians over {repeats} repeat(s); processes = interface/coordinator + bridge + N "
-          "vehicles; inproc is one process)")  # fmt: skip
+          f"vehicles; inproc is one process{note})")  # fmt: skip
     if TARGET_N not in med:
         print(f"Target  at {TARGET_N} vehicles: not measured (add {TARGET_N} to --sizes)")
         return None
     frac = med[TARGET_N]["zenoh"] / med[TARGET_N]["floor"]
+    verdict = "MET" if frac >= TARGET_FRACTION else "NOT MET"
     print(f"Target  at {TARGET_N} vehicles zenoh is {100 * frac:.1f}% of the floor (target >= "
-          f"{100 * TARGET_FRACTION:.0f}%): {'MET' if frac >= TARGET_FRACTION else 'NOT MET'}")  # fmt: skip
+          f"{100 * TARGET_FRACTION:.0f}%): {verdict}")  # fmt: skip
     return frac
 
 
@@ -607,6 +626,50 @@ def floor_main(argv) -> int:
     return floor_worker(a)
 
 
+def measure(args, sizes, runtimes, envs):
+    """Every measurement, interleaved per N; (runs, message sizes, failure text or None).
+
+    ``runs[runtime][N][series]`` is the list of results; on a failure the measuring stops and
+    what was measured so far is returned.
+    """
+    from railvbi.scenario import ScenarioError
+
+    runs: dict = {r: {n: {s: [] for s in SERIES} for n in sizes} for r in runtimes}
+    msg_sizes: dict[int, dict] = {}
+    with tempfile.TemporaryDirectory(prefix="bench-scaling-") as tmp:
+        workdir = Path(tmp)
+        try:
+            for n in sizes:
+                path = write_scenario(workdir, n, args.steps)
+                jobs = [(r, s) for r in runtimes for s in ("floor", "zenoh")] + [(runtimes[0], "inproc")]
+                for rep in range(args.repeats):
+                    k = rep % len(jobs)
+                    line = []
+                    for runtime, series in jobs[k:] + jobs[:k]:
+                        env = envs[runtime]
+                        if series == "floor":
+                            res = run_floor(path, n, args.steps, env, workdir, args.join_timeout,
+                                            args.step_timeout)  # fmt: skip
+                            msg_sizes[n] = res["sizes"]
+                        elif series == "zenoh":
+                            res = run_zenoh(path, args.steps, env, workdir, args.join_timeout,
+                                            args.step_timeout)  # fmt: skip
+                        else:
+                            res = run_inproc(path, args.steps)
+                        targets = runtimes if series == "inproc" else [runtime]
+                        for r in targets:  # inproc uses no Zenoh: one measurement for all
+                            runs[r][n][series].append(res)
+                        tag = (
+                            series if len(runtimes) == 1 or series == "inproc" else f"{series}/{runtime}"
+                        )
+                        line.append(f"{tag} {rate(res):7.0f}")
+                    head = f"  N = {n:2d} repeat {rep + 1}/{args.repeats}: "
+                    print(head + "  ".join(line) + " steps/s", flush=True)
+        except (RuntimeError, ScenarioError) as exc:
+            return runs, msg_sizes, str(exc)
+    return runs, msg_sizes, None
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if any(x == "--floor-worker" or x.startswith("--floor-worker=") for x in argv):
@@ -658,50 +721,27 @@ def main(argv=None) -> int:
           f"{', '.join(map(str, sizes))}; 2 x 30 m beam, 30 elements per span")  # fmt: skip
     print(f"  run       : v = 83.3333 m/s, dt = 1 ms, generalized-alpha rho_inf = 0.8, "
           f"{args.steps} steps, german-low PSD")  # fmt: skip
-    print(f"  runtime   : {', '.join(runtimes)}"
-          f"{'' if runtimes == ['default'] else f' (single: ZENOH_RUNTIME={RUNTIME_SINGLE})'}")  # fmt: skip
+    rt_text = "" if runtimes == ["default"] else f" (single: ZENOH_RUNTIME={RUNTIME_SINGLE})"
+    print(f"  runtime   : {', '.join(runtimes)}{rt_text}")
     load = env_info["loadavg_start"]
     load_text = f", load avg {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}" if load else ""
     print(f"  machine   : {env_info['cpu_count']} CPUs{load_text}; python {env_info['python']}, "
           f"eclipse-zenoh {env_info['eclipse_zenoh']}")  # fmt: skip
     print(f"  repeats   : {args.repeats} per N, interleaved (rotating order)", flush=True)
 
-    runs: dict = {r: {n: {s: [] for s in SERIES} for n in sizes} for r in runtimes}
-    msg_sizes: dict[int, dict] = {}
     t_bench = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="bench-scaling-") as tmp:
-        workdir = Path(tmp)
-        try:
-            for n in sizes:
-                path = write_scenario(workdir, n, args.steps)
-                jobs = [(r, s) for r in runtimes for s in ("floor", "zenoh")] + [(runtimes[0], "inproc")]
-                for rep in range(args.repeats):
-                    k = rep % len(jobs)
-                    line = []
-                    for runtime, series in jobs[k:] + jobs[:k]:
-                        env = envs[runtime]
-                        if series == "floor":
-                            res = run_floor(path, n, args.steps, env, workdir, args.join_timeout,
-                                            args.step_timeout)  # fmt: skip
-                            msg_sizes[n] = res["sizes"]
-                        elif series == "zenoh":
-                            res = run_zenoh(path, args.steps, env, workdir, args.join_timeout,
-                                            args.step_timeout)  # fmt: skip
-                        else:
-                            res = run_inproc(path, args.steps)
-                        targets = runtimes if series == "inproc" else [runtime]
-                        for r in targets:  # inproc uses no Zenoh: one measurement for all
-                            runs[r][n][series].append(res)
-                        tag = (
-                            series if len(runtimes) == 1 or series == "inproc" else f"{series}/{runtime}"
-                        )
-                        line.append(f"{tag} {rate(res):7.0f}")
-                    print(f"  N = {n:2d} repeat {rep + 1}/{args.repeats}: " + "  ".join(line) + " steps/s",
-                          flush=True)  # fmt: skip
-        except RuntimeError as exc:
-            print(f"bench_scaling: {exc}", file=sys.stderr)
-            return 1
+    runs, msg_sizes, failure = measure(args, sizes, runtimes, envs)
     bench_s = time.perf_counter() - t_bench
+    done = [
+        n for n in sizes if all(len(runs[r][n][s]) == args.repeats for r in runtimes for s in SERIES)
+    ]
+    if failure:
+        print(f"bench_scaling: {failure}", file=sys.stderr)
+        print(f"bench_scaling: a run failed; reporting the completed sizes only "
+              f"({', '.join(map(str, done)) or 'none'})", file=sys.stderr)  # fmt: skip
+        if not done:
+            return 1
+    sizes = done
 
     medians = {
         r: {n: {s: statistics.median(rate(x) for x in runs[r][n][s]) for s in SERIES} for n in sizes}
@@ -712,20 +752,22 @@ def main(argv=None) -> int:
         print()
         label = "default runtime" if r == "default" else f"single-thread runtime ({RUNTIME_SINGLE})"
         fractions[r] = print_table(f"steps/s, {args.steps} steps per run, Zenoh {label}:", sizes,
-                                   medians[r], args.repeats)  # fmt: skip
+                                   medians[r], runs[r], args.repeats)  # fmt: skip
     if len(runtimes) == 2:
         print()
         print("single-thread / default runtime:")
         for n in sizes:
             d, s = medians["default"][n], medians["single"][n]
-            print(
-                f"  N = {n:2d}: floor x{s['floor'] / d['floor']:.2f}, zenoh x{s['zenoh'] / d['zenoh']:.2f}"
-            )
+            print(f"  N = {n:2d}: floor x{s['floor'] / d['floor']:.2f}, "
+                  f"zenoh x{s['zenoh'] / d['zenoh']:.2f}")  # fmt: skip
     print()
-    print("Message sizes [bytes] (floor payloads = real message sizes): "
-          + "; ".join(f"N={n}: vehicle {max(m['vehicle'])}, bridge {m['bridge']}, solution {m['solution']}"
-                      for n, m in msg_sizes.items()))  # fmt: skip
-    print(f"Benchmark time {bench_s:.1f} s", flush=True)
+    print("Message sizes [bytes] (floor payloads = real message sizes):")
+    for n, m in msg_sizes.items():
+        print(f"  N = {n:2d}: VehicleData {max(m['vehicle'])}, BridgeData {m['bridge']}, "
+              f"Solution {m['solution']}")  # fmt: skip
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    load_text = f" (load avg at the end {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})" if load else ""
+    print(f"Benchmark time {bench_s:.1f} s{load_text}", flush=True)
 
     if not args.no_plot:
         plot(args.plot, sizes, medians, args.steps)
@@ -750,6 +792,7 @@ def main(argv=None) -> int:
                     | {
                         "processes": n + 2,
                         "zenoh_over_floor": medians[r][n]["zenoh"] / medians[r][n]["floor"],
+                        "zenoh_over_floor_paired": paired_fraction(runs[r][n]),
                     }
                     for n in sizes
                 }
@@ -762,11 +805,12 @@ def main(argv=None) -> int:
                 "met": {r: (f is not None and f >= TARGET_FRACTION) for r, f in fractions.items()},
             },
             "benchmark_time_s": bench_s,
+            "failure": failure,
         }
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2) + "\n")
         print(f"Wrote {args.json}")
-    return 0
+    return 1 if failure else 0
 
 
 if __name__ == "__main__":

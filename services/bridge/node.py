@@ -23,8 +23,9 @@ class BridgeNode(Participant):
         """Build the bridge model and solver from the scenario."""
         sc = self.scenario
         train = sc.build_train()
-        self.solver = BridgeSolver.for_train(sc.build_bridge(), sc.integrator_params, train,
-                                             sc.run["speed"], [m.x for m in sc.monitors])
+        self.solver = BridgeSolver.for_train(
+            sc.build_bridge(), sc.integrator_params, train, sc.run["speed"], [m.x for m in sc.monitors]
+        )
         self.dt = sc.run["dt"]
 
     @property

@@ -125,8 +125,13 @@ class InterfaceNode:
         return RunFailed(f"interface: {reason}", lost, self.step)
 
     # -- the run ---------------------------------------------------------------------------------
-    def run(self) -> RunResult:
-        """Coordinate the run to its end; returns the histories. Raises RunFailed on failure."""
+    def run(self, on_result=None) -> RunResult:
+        """Coordinate the run to its end; returns the histories. Raises RunFailed on failure.
+
+        ``on_result(result)`` (e.g. writing the output folder) runs after the last step and
+        before the participants are told to stop, so that nothing watching them (a compose
+        stack stopping on the first exit) can cut it short.
+        """
         k, t = self.keys, self.transport
         q: queue.SimpleQueue = queue.SimpleQueue()
         t.subscribe(k.join_all, q, "join")
@@ -157,7 +162,7 @@ class InterfaceNode:
         lam = np.zeros(self.n_c)
         for s in self.vehicle_slots:
             lam[self.slices[s]] = init[f"vehicle{s}"].lam
-        cols = history_columns(self.train, sc.monitors)
+        cols = history_columns(self.train, sc.monitors, sc.monitor_components)
         data = np.empty((self.n_steps + 1, len(cols)))
         setup_s = time.perf_counter() - t_setup
         t0 = time.perf_counter()
@@ -183,15 +188,18 @@ class InterfaceNode:
             if self.progress is not None:
                 self.progress(step, self.n_steps)
         wall = time.perf_counter() - t0
+        summary = make_summary(cols, data, sc, "llm", self.n_steps, wall, setup_s)
+        summary.update(transport="zenoh", run_id=self.run_id, participants=self.names)
+        result = RunResult(cols, data, summary)
+        if on_result is not None:
+            on_result(result)
         stop = Control(run_id=self.run_id, step=self.n_steps, sender="interface",
                        sim_time=self.n_steps * self.dt, kind=Control.Kind.STOP,
                        reason="run finished", lost_participant="")  # fmt: skip
         self._publish(self._control_pub, k.control, stop)
         if self.recorder is not None:
             self.recorder.flush()
-        summary = make_summary(cols, data, sc, "llm", self.n_steps, wall, setup_s)
-        summary.update(transport="zenoh", run_id=self.run_id, participants=self.names)
-        return RunResult(cols, data, summary)
+        return result
 
     def _row(self, step: int, got: dict, lam: np.ndarray) -> np.ndarray:
         b = got["bridge"]
@@ -202,7 +210,8 @@ class InterfaceNode:
             else:
                 v = got[f"vehicle{k}"]
                 per_vehicle.append((v.u, v.a, lam[s]))
-        return assemble_row(step * self.dt, b.uz, b.az, self.train, per_vehicle)
+        return assemble_row(step * self.dt, b.uz, b.az, self.train, per_vehicle,
+                            len(self.scenario.monitor_components))  # fmt: skip
 
     # -- gathering -------------------------------------------------------------------------------
     def _wait(self, q: queue.SimpleQueue, deadline: float, what: str, resend=None):
@@ -282,7 +291,7 @@ class InterfaceNode:
         return got
 
     def _check(self, msg, name: str, step: int) -> None:
-        n_mon = len(self.scenario.monitors)
+        n_mon = len(self.scenario.monitors) * len(self.scenario.monitor_components)
         if isinstance(msg, BridgeData):
             n = self.n_c if 0 < step <= self.n_steps else 0
             lengths = {"d": n, "flexibility": n * n, "uz": n_mon, "az": n_mon}

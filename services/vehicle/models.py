@@ -8,6 +8,7 @@ a body's centre moves vertically by ``z - theta a_x`` (method.md §6 with a_y = 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,7 +70,7 @@ class VehicleModel:
         """True if the vehicle has DOFs and its contacts are kinematic constraints."""
         return self.n_dof > 0
 
-    @property
+    @functools.cached_property
     def static_contact_forces(self) -> np.ndarray:
         """Static wheel loads [N] on a rigid, smooth rail (moving force: the loads)."""
         if not self.is_constrained:

@@ -195,9 +195,12 @@ def _interface(args, sc, run_id, transport) -> int:
     from railvbi.runner import write_results
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    recorder = RunRecorder(out / "run.mcap", sc, run_id, Path(args.scenario).read_text(),
-                           args.set or ())  # fmt: skip
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        recorder = RunRecorder(out / "run.mcap", sc, run_id, Path(args.scenario).read_text(),
+                               args.set or ())  # fmt: skip
+    except OSError as exc:
+        raise ServiceError(f"--out {out}: cannot write there: {exc}") from None
     progress = None if args.quiet and not args.progress else Progress(
         f"{Path(args.scenario).name} (zenoh)")  # fmt: skip
     node = InterfaceNode(transport, sc, run_id, recorder, _timeouts(args), progress, _log)
@@ -209,13 +212,12 @@ def _interface(args, sc, run_id, transport) -> int:
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
     try:
-        result = node.run()
+        node.run(on_result=lambda result: write_results(out, result))
     except KeyboardInterrupt:
         node._abort("interface interrupted (SIGINT/SIGTERM)", "interface")
         raise
     finally:
         recorder.close()
-    write_results(out, result)
     return 0
 
 
@@ -244,7 +246,12 @@ def add_service_args(p) -> None:
     p.add_argument("--scenario", help="scenario file (TOML); every process of a run uses the same")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="scenario override")
     p.add_argument("--run-id", help="run id (key prefix); default: from the scenario hash")
-    p.add_argument("--mode", choices=("peer", "client"), default="peer", help="Zenoh mode")
+    p.add_argument(
+        "--mode",
+        choices=("peer", "client"),
+        default=None,
+        help="Zenoh mode (default: the --config file's, else peer)",
+    )
     p.add_argument(
         "--connect",
         action="append",

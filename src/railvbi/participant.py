@@ -166,13 +166,14 @@ class Participant:
                                 f"(step {self.step})", "interface", self.step) from None  # fmt: skip
             if ev.tag == "alive":
                 if ev.alive is False:
-                    self._abort_or_lost(q)
+                    return self._abort_or_lost(q)
                 continue
             return ev
 
-    def _abort_or_lost(self, q: queue.SimpleQueue) -> None:
-        """The interface's token vanished: an ABORT it sent just before may still be queued
-        (samples and liveliness changes are not ordered); report that, else the lost interface."""
+    def _abort_or_lost(self, q: queue.SimpleQueue) -> Event:
+        """The interface's token vanished: the STOP or ABORT it sent just before may still be
+        queued (samples and liveliness changes are not ordered). Returns a queued Control event
+        (the caller handles it as usual), else raises for the lost interface."""
         deadline = time.monotonic() + self.ABORT_GRACE
         while (remaining := deadline - time.monotonic()) > 0:
             try:
@@ -180,9 +181,7 @@ class Participant:
             except queue.Empty:
                 break
             if ev.tag == "control":
-                ctl = self._decode(Control, ev)
-                raise RunFailed(f"{self.name}: run aborted by the interface at step {ctl.step}: "
-                                f"{ctl.reason}", ctl.lost_participant, ctl.step)  # fmt: skip
+                return ev
         raise RunFailed(f"{self.name}: lost participant interface at step {self.step}",
                         "interface", self.step)  # fmt: skip
 

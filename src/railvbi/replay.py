@@ -126,6 +126,8 @@ def _materialize(rel_path: str, data: bytes) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_bytes(data)
     return base
+
+
 _PREFIX_RE = re.compile(r"^railvbi/[^/]+(?=/)")
 
 

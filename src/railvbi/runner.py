@@ -45,15 +45,27 @@ class RunResult:
         return self.data[:, self.columns.index(name)]
 
 
-def history_columns(train: Train, monitors) -> list[str]:
-    """Column names of histories.csv for ``train`` and ``monitors`` (scenario order)."""
+WHEEL_COLUMNS = ("P_L", "P_R", "H", "QP_L", "QP_R", "dPP_L", "dPP_R")
+
+
+def history_columns(train: Train, monitors, components=("z",)) -> list[str]:
+    """Column names of histories.csv for ``train`` and ``monitors`` (scenario order).
+
+    Per monitor: ``bridge.u<c>@X`` and ``bridge.a<c>@X`` for each component c (z; and y on 3D
+    bridges). Per car3d wheelset i (1 = front): ``vehicle<k>.wheelset<i>.`` + P_L, P_R (wheel
+    loads), H (lateral force), QP_L, QP_R (derailment coefficients), dPP_L, dPP_R (unloading).
+    """
     cols = ["t"]
     for m in monitors:
-        cols += [f"bridge.uz@{m.label}", f"bridge.az@{m.label}"]
+        for c in components:
+            cols += [f"bridge.u{c}@{m.label}", f"bridge.a{c}@{m.label}"]
     for k, v in enumerate(train.vehicles):
         for dof in v.model.dof_names:
             cols += [f"vehicle{k}.{dof}.u", f"vehicle{k}.{dof}.a"]
         cols += [f"vehicle{k}.contact{j}.force" for j in range(v.model.n_contacts)]
+        if v.model.kind == "car3d":
+            for i in range(1, 5):
+                cols += [f"vehicle{k}.wheelset{i}.{name}" for name in WHEEL_COLUMNS]
     return cols
 
 
@@ -64,13 +76,18 @@ def history_row(sim: Simulation, step: int) -> np.ndarray:
         None if v is None else (v.u, v.state.a, sim.lam[s])
         for v, s in zip(sim.vehicles, sim.slices, strict=True)
     ]
-    return assemble_row(step * sim.params.dt, uz, az, sim.train, per_vehicle)
+    return assemble_row(step * sim.params.dt, uz, az, sim.train, per_vehicle,
+                        len(sim.bridge.model.monitor_components))  # fmt: skip
 
 
-def assemble_row(t: float, uz, az, train: Train, per_vehicle) -> np.ndarray:
+def assemble_row(t: float, uz, az, train: Train, per_vehicle, n_comp: int = 1) -> np.ndarray:
     """A histories row from the bridge monitors and, per vehicle, (u, a, contact forces) or None
-    for a moving force (whose contact forces are its loads)."""
-    parts = [np.array([t]), np.column_stack([uz, az]).ravel()]
+    for a moving force (whose contact forces are its loads).
+
+    ``uz``, ``az``: the monitor displacements and accelerations as the bridge gives them, one
+    block of all monitors per component (``n_comp`` blocks: z, then y on 3D bridges).
+    """
+    parts = [np.array([t]), _monitor_block(uz, az, n_comp)]
     for tv, pv in zip(train.vehicles, per_vehicle, strict=True):
         if pv is None:
             parts.append(tv.model.loads)
@@ -78,7 +95,26 @@ def assemble_row(t: float, uz, az, train: Train, per_vehicle) -> np.ndarray:
             u, a, lam = pv
             parts.append(np.column_stack([u, a]).ravel())
             parts.append(lam)
+            if tv.model.kind == "car3d":
+                parts.append(_wheel_block(tv.model, lam))
     return np.concatenate(parts)
+
+
+def _monitor_block(uz, az, n_comp: int) -> np.ndarray:
+    """Monitor values in column order: per monitor, per component, (u, a)."""
+    u = np.asarray(uz).reshape(n_comp, -1)
+    a = np.asarray(az).reshape(n_comp, -1)
+    return np.stack([u, a], axis=-1).transpose(1, 0, 2).ravel()
+
+
+def _wheel_block(model, lam) -> np.ndarray:
+    """P_L, P_R, H, Q/P and unloading of each wheelset of a car3d vehicle (WHEEL_COLUMNS)."""
+    from railvbi.vehicle.car3d import wheel_indicators
+
+    w = wheel_indicators(lam, model, model.static_contact_forces)
+    cols = [w.P_left, w.P_right, w.H, w.Q_over_P_left, w.Q_over_P_right, w.unloading_left,
+            w.unloading_right]  # fmt: skip
+    return np.column_stack(cols).ravel()
 
 
 def make_stepper(sim: Simulation, solver: str, sc: Scenario):
@@ -106,7 +142,7 @@ def run_scenario(
                      sc.build_track(), [m.x for m in sc.monitors], n_steps)  # fmt: skip
     sim.initialize()
     stepper, obj = make_stepper(sim, solver, sc)
-    cols = history_columns(train, sc.monitors)
+    cols = history_columns(train, sc.monitors, sc.monitor_components)
     data = np.empty((n_steps + 1, len(cols)))
     data[0] = history_row(sim, 0)
     setup_s = time.perf_counter() - t_setup

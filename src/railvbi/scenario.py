@@ -20,6 +20,7 @@ import numpy as np
 from railvbi import track
 from railvbi.integrator import IntegratorParams, Scheme, make_params
 from railvbi.train import Train, TrainVehicle
+from railvbi.vehicle.car3d import CAR3D_PRESETS, Car3dParams, car3d
 from railvbi.vehicle.models import (
     CAR2D_PRESETS,
     Car2dParams,
@@ -110,6 +111,15 @@ def _validate_table(table, spec: dict[str, Field], prefix: str, file: str) -> di
             if f.choices and value not in f.choices:
                 err(f"must be one of {', '.join(f.choices)} (got {value!r})")
             out[key] = value
+        elif f.kind == "strs":
+            if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+                err(f"must be a non-empty array of strings (got {value!r})")
+            bad = [v for v in value if f.choices and v not in f.choices]
+            if bad:
+                err(f"unknown item {bad[0]!r} (expected: {', '.join(f.choices)})")
+            if len(set(value)) != len(value):
+                err("repeated item")
+            out[key] = list(value)
         elif f.kind == "floats":
             if not isinstance(value, list) or not value:
                 err(f"must be a non-empty array of numbers (got {value!r})")
@@ -133,7 +143,7 @@ RUN = {
     "max_iterations": Field("int", 200, ge=1),
 }
 BRIDGE = {
-    "kind": Field("str", "beam", choices=("beam",)),
+    "kind": Field("str", "beam", choices=("beam", "frame3d")),
     "spans": Field("floats", gt=0.0),
     "EI": Field("float", gt=0.0),
     "mass": Field("float", gt=0.0),
@@ -141,7 +151,7 @@ BRIDGE = {
     "damping_ratio": Field("float", 0.0, ge=0.0, lt=1.0),
 }
 _VEHICLE_COMMON = {
-    "kind": Field("str", choices=("moving_force", "sprung_mass", "car2d")),
+    "kind": Field("str", choices=("moving_force", "sprung_mass", "car2d", "car3d")),
     "position": Field("float", 0.0),
     "repeat": Field("int", 1, ge=1, le=1000),
     "spacing": Field("float", None, gt=0.0),
@@ -166,6 +176,18 @@ VEHICLE = {
             for name in Car2dParams.__dataclass_fields__
         },
     },  # fmt: skip
+    "car3d": {
+        "preset": Field("str", None, choices=tuple(CAR3D_PRESETS)),
+        **{
+            name: Field(
+                "float",
+                None,
+                ge=0.0 if ("damping" in name or "stiffness" in name) else None,
+                gt=None if ("damping" in name or "stiffness" in name) else 0.0,
+            )
+            for name in Car3dParams.__dataclass_fields__
+        },
+    },  # fmt: skip
 }
 IRREGULARITY = {
     "none": {},
@@ -180,6 +202,7 @@ IRREGULARITY = {
         "wavelength_max": Field("float", 80.0, gt=0.0),
         "n_bands": Field("int", 2000, ge=1, le=100000),
         "seed": Field("int", 0, ge=0),
+        "components": Field("strs", ["vertical"], choices=track.COMPONENTS),
     },
     "file": {"path": Field("str")},
 }
@@ -223,8 +246,17 @@ class Scenario:
 
     @property
     def bridge_length(self) -> float:
-        """Total bridge length [m]."""
+        """Total bridge length (of the track on it) [m]."""
+        if self.bridge["kind"] == "frame3d":
+            from railvbi.bridge_spec import frame_length
+
+            return frame_length(self.bridge)
         return float(sum(self.bridge["spans"]))
+
+    @property
+    def monitor_components(self) -> tuple[str, ...]:
+        """Deck displacement components recorded at the monitors: z, and y on 3D bridges."""
+        return ("z", "y") if self.bridge["kind"] == "frame3d" else ("z",)
 
     def digest(self) -> str:
         """SHA-256 of the canonical JSON of the effective scenario (identifies a run's inputs)."""
@@ -240,6 +272,14 @@ class Scenario:
         from railvbi.bridge.beam import build_beam
 
         b = self.bridge
+        if b["kind"] == "frame3d":
+            from railvbi.bridge.frame3d import FrameInputError
+            from railvbi.bridge_spec import build_frame_bridge
+
+            try:
+                return build_frame_bridge(b)
+            except FrameInputError as exc:
+                raise ScenarioError(self.path, "bridge", str(exc)) from None
         return build_beam(b["spans"], b["EI"], b["mass"], b["elements_per_span"],
                           b["damping_ratio"])  # fmt: skip
 
@@ -258,8 +298,17 @@ class Scenario:
         return _build_profile(self.irregularity, self.base_dir, self.path)
 
     def build_track(self) -> track.TrackIrregularity:
-        """All rail irregularities of the track (vertical only so far)."""
-        return track.TrackIrregularity(vertical=self.build_profile())
+        """All rail irregularities of the track: vertical, and for ``psd`` the requested
+        ``components`` (alignment, cross-level), each with its own independent phase set."""
+        irr = self.irregularity
+        if irr["kind"] != "psd":
+            return track.TrackIrregularity(vertical=self.build_profile())
+        comps = {c: _spectral(irr, c) for c in irr["components"]}
+        return track.TrackIrregularity(
+            vertical=comps.get("vertical", track.FlatProfile()),
+            alignment=comps.get("alignment", track.FlatProfile()),
+            crosslevel=comps.get("crosslevel", track.FlatProfile()),
+        )
 
 
 def _build_vehicle(v: dict) -> VehicleModel:
@@ -267,7 +316,29 @@ def _build_vehicle(v: dict) -> VehicleModel:
         return moving_force(v["load"])
     if v["kind"] == "sprung_mass":
         return sprung_mass(v["mass"], v["stiffness"], v["damping"], v["wheel_mass"])
+    if v["kind"] == "car3d":
+        return car3d(Car3dParams(**{k: v[k] for k in Car3dParams.__dataclass_fields__}))
     return car2d(Car2dParams(**{k: v[k] for k in Car2dParams.__dataclass_fields__}))
+
+
+def _spectral(irr: dict, component: str):
+    """A spectral profile of ``component`` with its own phases from the scenario seed."""
+    spectrum = irr["spectrum"]
+    if spectrum.startswith("german"):
+        level = spectrum.split("-")[1]
+
+        def psd(Omega):
+            return track.german_psd(Omega, level=level, component=component)
+    else:
+        cls = int(spectrum.split("-")[1])
+
+        def psd(Omega):
+            return track.fra_psd(Omega, cls)
+
+    return track.SpectralProfile.from_psd(
+        psd, irr["wavelength_min"], irr["wavelength_max"], irr["n_bands"],
+        track.phase_seed(irr["seed"], component),
+    )  # fmt: skip
 
 
 def _build_profile(irr: dict, base_dir: Path, file: str):
@@ -278,22 +349,7 @@ def _build_profile(irr: dict, base_dir: Path, file: str):
         return track.SineProfile(irr["amplitude"], irr["wavelength"], irr["phase"])
     if kind == "file":
         return track.load_profile_csv(base_dir / irr["path"])
-    spectrum = irr["spectrum"]
-    if spectrum.startswith("german"):
-        level = spectrum.split("-")[1]
-
-        def psd(Omega):
-            return track.german_psd(Omega, level=level, component="vertical")
-    else:
-        cls = int(spectrum.split("-")[1])
-
-        def psd(Omega):
-            return track.fra_psd(Omega, cls)
-
-    return track.SpectralProfile.from_psd(
-        psd, irr["wavelength_min"], irr["wavelength_max"], irr["n_bands"],
-        track.phase_seed(irr["seed"], "vertical"),
-    )  # fmt: skip
+    return _spectral(irr, "vertical")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -374,8 +430,19 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
         if key not in raw:
             raise ScenarioError(file, key, "missing required section")
     run = _validate_table(raw["run"], RUN, "run", file)
-    bridge = _validate_table(raw["bridge"], BRIDGE, "bridge", file)
-    length = float(sum(bridge["spans"]))
+    if isinstance(raw["bridge"], dict) and raw["bridge"].get("kind") == "frame3d":
+        from railvbi.bridge_spec import BridgeSpecError, frame_length, validate_frame
+
+        try:
+            bridge = validate_frame(raw["bridge"], base_dir)
+            length = frame_length(bridge)
+        except BridgeSpecError as exc:
+            raise ScenarioError(file, exc.key, exc.problem) from None
+        except (TypeError, ValueError, IndexError) as exc:
+            raise ScenarioError(file, "bridge", f"invalid bridge description: {exc}") from None
+    else:
+        bridge = _validate_table(raw["bridge"], BRIDGE, "bridge", file)
+        length = float(sum(bridge["spans"]))
 
     vehicles_raw = raw["vehicles"]
     if not isinstance(vehicles_raw, list) or not vehicles_raw:
@@ -395,6 +462,14 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
         checked = _validate_table(v, spec, prefix, file)
         if kind == "car2d":
             checked = _resolve_car2d(checked, prefix, file)
+        if kind == "car3d":
+            checked = _resolve_preset(checked, Car3dParams, CAR3D_PRESETS, prefix, file)
+            if bridge["kind"] != "frame3d":
+                raise ScenarioError(file, f"{prefix}.kind", "car3d needs a 3D bridge "
+                                    '(bridge.kind = "frame3d")')  # fmt: skip
+            if checked["primary_stiffness_x"] <= 0:
+                raise ScenarioError(file, f"{prefix}.primary_stiffness_x", "must be > 0 (it is "
+                                    "all that restrains the wheelset yaw)")  # fmt: skip
         if checked["repeat"] > 1 and checked["spacing"] is None:
             raise ScenarioError(file, f"{prefix}.spacing", "required when repeat > 1")
         for k in range(checked["repeat"]):
@@ -442,15 +517,20 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
 
 
 def _resolve_car2d(v: dict, prefix: str, file: str) -> dict:
-    names = list(Car2dParams.__dataclass_fields__)
-    base = CAR2D_PRESETS[v["preset"]] if v["preset"] else None
+    return _resolve_preset(v, Car2dParams, CAR2D_PRESETS, prefix, file)
+
+
+def _resolve_preset(v: dict, params_cls, presets: dict, prefix: str, file: str) -> dict:
+    """Fill the parameters not given from the preset; all are required without one."""
+    names = list(params_cls.__dataclass_fields__)
+    base = presets[v["preset"]] if v["preset"] else None
     out = dict(v)
     for name in names:
         if out[name] is None:
             if base is None:
                 raise ScenarioError(file, f"{prefix}.{name}",
                                     "missing required key (or give a preset: "
-                                    f"{', '.join(CAR2D_PRESETS)})")  # fmt: skip
+                                    f"{', '.join(presets)})")  # fmt: skip
             out[name] = float(getattr(base, name))
     return out
 

@@ -24,7 +24,7 @@ class TransportError(RuntimeError):
 
 
 def make_config(
-    mode: str = "peer",
+    mode: str | None = "peer",
     connect=(),
     listen=(),
     config_file: str | None = None,
@@ -34,13 +34,22 @@ def make_config(
 
     Multicast scouting and gossip are off unless ``scouting`` is true, so processes only find the
     endpoints they are told about (and tests on fixed loopback ports never meet by accident).
+    ``mode`` None keeps the file's mode (peer without a file). A client keeps retrying to reach
+    its router for 30 s before it fails (unless the file says otherwise).
     """
     try:
         cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     except Exception as exc:  # zenoh raises its own error types with a message
         raise TransportError(f"{config_file}: cannot read Zenoh config: {exc}") from None
+    if mode is None:
+        mode = "peer" if not config_file else None
     try:
-        cfg.insert_json5("mode", json.dumps(mode))
+        if mode is not None:
+            cfg.insert_json5("mode", json.dumps(mode))
+        if mode == "client" and not config_file:
+            cfg.insert_json5("connect/timeout_ms", '{"router": -1, "peer": -1, "client": 30000}')
+            cfg.insert_json5("connect/exit_on_failure",
+                             '{"router": false, "peer": false, "client": true}')  # fmt: skip
         if connect:
             cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
         if listen:

@@ -1,0 +1,504 @@
+"""docker-compose.yml, the Dockerfile and .dockerignore.
+
+There is no Docker engine on the development and CI machines, so these tests check what can be
+checked without one:
+
+- the structure of the compose file, and every command in it parsed by the real `railvbi` CLI;
+- the compose-spec JSON schema, with check-jsonschema;
+- "compose without docker": the exact service commands, with default variable values, started
+  as local processes in compose's start order. The container paths (/app, /out) map to the
+  repository and tmp_path, and the router endpoint maps to a free 127.0.0.1 port.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import importlib.util
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from railvbi.cli import build_parser, cmd_service
+from railvbi.distributed import participant_count
+from railvbi.launch import check_service_args
+from railvbi.scenario import load_scenario
+
+try:
+    import yaml
+except ImportError:  # reported by every test that reads the compose file, see _yaml()
+    yaml = None
+
+ROOT = Path(__file__).resolve().parents[2]
+COMPOSE = ROOT / "docker-compose.yml"
+DOCKERFILE = ROOT / "Dockerfile"
+DOCKERIGNORE = ROOT / ".dockerignore"
+APP = "/app"  # WORKDIR of the image, which holds the repository's scenarios/ and deploy/
+OUT = "/out"  # the interface's output folder in the container (a bind mount of ./out)
+ROUTER_PORT = "7447"
+SERVICES = {"router", "interface", "bridge", "vehicle"}
+RUN_SERVICES = ("interface", "bridge", "vehicle")
+DEFAULT_SCENARIO = "scenarios/ice3-train-two-span-psd.toml"
+
+
+# ---------------------------------------------------------------------------------------------
+# reading the compose file as compose does: YAML, then variable interpolation
+
+
+def _yaml():
+    if yaml is None:
+        pytest.fail(
+            "PyYAML is not installed, and it is needed to read docker-compose.yml. It belongs in "
+            'the test extras of pyproject.toml ("pyyaml>=6"); install them with '
+            "pip install -e '.[test]'",
+            pytrace=False,
+        )
+    return yaml
+
+
+_VAR = re.compile(r"\$(\$|\{(?P<name>[A-Za-z_][A-Za-z0-9_]*)(?P<op>:?-)(?P<default>[^}]*)\}|.?)")
+
+
+def interpolate(value, env: dict[str, str]):
+    """Compose's variable substitution over a parsed file, with the variables in ``env`` (none:
+    every default). Only ``${NAME:-default}``, ``${NAME-default}`` and ``$$`` are allowed, so
+    that the file works without a .env file and without any variable set."""
+    if isinstance(value, dict):
+        return {k: interpolate(v, env) for k, v in value.items()}
+    if isinstance(value, list):
+        return [interpolate(v, env) for v in value]
+    if not isinstance(value, str):
+        return value
+
+    def sub(m: re.Match) -> str:
+        if m.group(1) == "$":
+            return "$"
+        if m.group("name") is None:
+            raise AssertionError(f"{value!r}: a variable without a default (use ${{NAME:-default}})")
+        name, op = m.group("name"), m.group("op")
+        if name in env and (env[name] != "" or op == "-"):
+            return env[name]
+        return m.group("default")
+
+    return _VAR.sub(sub, value)
+
+
+def load_compose(env: dict[str, str] | None = None) -> dict:
+    return interpolate(_yaml().safe_load(COMPOSE.read_text()), env or {})
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict:
+    """docker-compose.yml with every variable at its default."""
+    return load_compose()
+
+
+def service_args(svc: dict):
+    """The service's command (exec form) parsed by `railvbi`'s own parser."""
+    cmd = svc["command"]
+    assert isinstance(cmd, list) and all(isinstance(c, str) for c in cmd), (
+        f"command must be a list of strings (exec form), not {cmd!r}"
+    )
+    assert cmd[0] == "service", cmd
+    try:
+        return build_parser().parse_args(cmd)
+    except SystemExit as exc:
+        pytest.fail(f"`railvbi {' '.join(cmd)}` is rejected by the railvbi CLI (exit {exc.code})")
+
+
+def replicas(svc: dict) -> int:
+    value = svc.get("deploy", {}).get("replicas", svc.get("scale", 1))
+    return int(value)
+
+
+def host_path(container_path: str) -> Path:
+    """Where a path in the container comes from in the repository (relative: to WORKDIR /app)."""
+    if container_path.startswith(APP + "/"):
+        return ROOT / container_path[len(APP) + 1 :]
+    assert not container_path.startswith("/"), f"{container_path}: not from the repository"
+    return ROOT / container_path
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ---------------------------------------------------------------------------------------------
+# structure
+
+
+def test_compose_file_has_the_four_services_and_no_version_key(compose):
+    """compose-spec style (no `version:`), with the router, interface, bridge and vehicle services."""
+    raw = _yaml().safe_load(COMPOSE.read_text())
+    assert "version" not in raw
+    assert set(compose["services"]) == SERVICES
+    for name, svc in compose["services"].items():  # the schema accepts any string here
+        assert re.fullmatch(r"no|always|unless-stopped|on-failure(:\d+)?", svc["restart"]), name
+
+
+@pytest.mark.parametrize("name", sorted(SERVICES))
+def test_every_command_is_accepted_by_railvbi_service(compose, name):
+    """Each command (after interpolation) parses as `railvbi service ROLE ...` with ROLE = the
+    service's name, and passes the service's own usage checks."""
+    args = service_args(compose["services"][name])
+    assert args.func is cmd_service
+    assert args.role == name
+    check_service_args(args)  # raises ServiceError, e.g. an interface without --out
+
+
+def test_every_run_service_is_a_client_of_the_router(compose):
+    """Peers with gossip off are not bridged by a router, so every run service is in client mode.
+    Each run service connects to the router's port by its service name, and waits for its
+    healthcheck."""
+    svcs = compose["services"]
+    router = service_args(svcs["router"])
+    assert router.listen == [f"tcp/0.0.0.0:{ROUTER_PORT}"]
+    for name in RUN_SERVICES:
+        args = service_args(svcs[name])
+        assert args.mode == "client", name
+        assert args.connect == [f"tcp/router:{ROUTER_PORT}"], name
+        assert not args.listen, name
+        assert svcs[name]["depends_on"]["router"]["condition"] == "service_healthy", name
+        assert svcs[name]["restart"] == "no", name
+
+
+def test_run_services_agree_on_the_run(compose):
+    """All participants of one run need the same scenario, overrides, run id and timeouts.
+    The commands differ only in the role and the interface's --out."""
+    common = {}
+    for name in RUN_SERVICES:
+        args = vars(service_args(compose["services"][name]))
+        common[name] = {k: v for k, v in args.items() if k not in ("role", "out", "func")}
+    assert common["bridge"] == common["interface"] == common["vehicle"]
+    assert common["interface"]["scenario"] == DEFAULT_SCENARIO
+    assert common["interface"]["run_id"] == "compose"
+
+
+def test_vehicle_replicas_match_the_default_scenario(compose):
+    """One vehicle container per vehicle with DOFs; the scenario file is in the repository."""
+    args = service_args(compose["services"]["vehicle"])
+    path = host_path(args.scenario)
+    assert path.is_file(), path
+    sc = load_scenario(path, args.set or ())
+    assert replicas(compose["services"]["vehicle"]) == participant_count(sc) == 4
+    for name in ("interface", "bridge"):
+        assert replicas(compose["services"][name]) == 1
+
+
+def test_variables_change_scenario_vehicles_and_run_id():
+    """SCENARIO, VEHICLES and RUN_ID reach every run service."""
+    env = {"SCENARIO": "scenarios/yang-yau-sprung-mass.toml", "VEHICLES": "1", "RUN_ID": "yy"}
+    svcs = load_compose(env)["services"]
+    for name in RUN_SERVICES:
+        args = service_args(svcs[name])
+        assert (args.scenario, args.run_id) == (env["SCENARIO"], "yy"), name
+    sc = load_scenario(host_path(env["SCENARIO"]))
+    assert replicas(svcs["vehicle"]) == participant_count(sc) == 1
+
+
+def test_interface_stops_on_sigint_and_writes_to_the_out_mount(compose):
+    """Ctrl-C / `docker compose stop` sends SIGINT, which finalizes run.mcap, with time to do so.
+    The results go to /out, a bind mount of ./out."""
+    iface = compose["services"]["interface"]
+    assert iface["stop_signal"] == "SIGINT"
+    grace = re.fullmatch(r"(\d+)s", iface["stop_grace_period"])
+    assert grace and int(grace.group(1)) >= 10, iface["stop_grace_period"]
+    assert service_args(iface).out == OUT
+    assert f"./out:{OUT}" in iface["volumes"]
+    assert "user" in iface  # so that the bind mount can be written as the host user
+
+
+def test_interface_depends_on_every_participant(compose):
+    """`docker compose up ... interface` brings up the whole run, and then only the interface's
+    exit ends it (the participants finish just before the interface has written its files)."""
+    deps = compose["services"]["interface"]["depends_on"]
+    assert set(deps) == {"router", "bridge", "vehicle"}
+    header = COMPOSE.read_text().split("\nservices:")[0]
+    assert "--exit-code-from interface" in header and "--attach-dependencies interface" in header
+
+
+def test_router_healthcheck_is_a_tcp_probe_that_can_fail(compose):
+    """The healthcheck is an exec-form probe of the router port. With nothing listening there it
+    fails within its timeout (it passes against a live router in the end-to-end test)."""
+    hc = compose["services"]["router"]["healthcheck"]
+    assert hc["test"][0] == "CMD"
+    proc = subprocess.run(healthcheck_command(hc, free_port()), capture_output=True, timeout=10)
+    assert proc.returncode != 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Dockerfile and .dockerignore
+
+
+def dockerfile_instructions() -> list[tuple[str, str]]:
+    text = re.sub(r"\\\n", " ", DOCKERFILE.read_text())
+    out = []
+    for line in text.splitlines():
+        line = line.strip()
+        if line and not line.startswith("#"):
+            word, _, rest = line.partition(" ")
+            out.append((word.upper(), rest.strip()))
+    return out
+
+
+def dockerignored(rel: str, patterns: list[str]) -> bool:
+    """Docker's .dockerignore rule, simplified: the last pattern that matches the path or one of
+    its parent folders decides, and a `!` pattern includes again."""
+    parts = rel.split("/")
+    candidates = ["/".join(parts[: i + 1]) for i in range(len(parts))]
+    ignored = False
+    for pat in patterns:
+        negate = pat.startswith("!")
+        pat = pat.lstrip("!").strip("/")
+        if any(fnmatch.fnmatchcase(c, pat) for c in candidates):
+            ignored = not negate
+    return ignored
+
+
+def test_dockerfile_builds_a_small_non_root_railvbi_image():
+    """python:3.11-slim, pip without a cache, a non-root user, entrypoint `railvbi`."""
+    ins = dockerfile_instructions()
+    assert ins[0] == ("FROM", "python:3.11-slim")
+    runs = " ".join(rest for word, rest in ins if word == "RUN")
+    assert "pip install --no-cache-dir" in runs
+    users = [rest for word, rest in ins if word == "USER"]
+    assert users and users[-1].split(":")[0] not in ("root", "0")
+    entry = [rest for word, rest in ins if word == "ENTRYPOINT"]
+    assert entry and json.loads(entry[-1]) == ["railvbi"]
+
+
+def test_dockerfile_copies_what_compose_uses_and_dockerignore_keeps_it():
+    """Every COPY source exists and is in the build context. The image holds the default
+    scenario and the Zenoh config file that the compose commands name."""
+    patterns = [p.strip() for p in DOCKERIGNORE.read_text().splitlines()]
+    patterns = [p for p in patterns if p and not p.startswith("#")]
+    dests = []
+    for word, rest in dockerfile_instructions():
+        if word != "COPY":
+            continue
+        *srcs, dest = rest.split()
+        for src in srcs:
+            path = ROOT / src
+            assert path.exists(), src
+            files = [path] if path.is_file() else [p for p in path.rglob("*") if p.is_file()]
+            for f in files:
+                rel = f.relative_to(ROOT).as_posix()
+                if "__pycache__" not in rel:
+                    assert not dockerignored(rel, patterns), f"{rel} is excluded by .dockerignore"
+            dests.append((src.rstrip("/"), dest))
+    assert ("scenarios", "/app/scenarios/") in dests
+    assert ("deploy/zenoh-client.json5", "/app/deploy/") in dests
+    for rel in ("README.md", "pyproject.toml"):  # pyproject's readme is read by the build
+        assert not dockerignored(rel, patterns), rel
+    for rel in (".git/HEAD", "out/run.mcap", "tests/conftest.py", "src/railvbi/__pycache__/x.pyc"):
+        assert dockerignored(rel, patterns), rel
+
+
+# ---------------------------------------------------------------------------------------------
+# compose-spec schema
+
+
+def check_jsonschema(path: Path) -> subprocess.CompletedProcess:
+    if importlib.util.find_spec("check_jsonschema") is None:
+        pytest.fail(
+            "check-jsonschema is not installed, and it validates docker-compose.yml against the "
+            "compose-spec schema. It belongs in the test extras of pyproject.toml "
+            "(\"check-jsonschema>=0.39\"); install them with pip install -e '.[test]'",
+            pytrace=False,
+        )
+    cmd = [sys.executable, "-m", "check_jsonschema", "--builtin-schema", "vendor.compose-spec"]
+    return subprocess.run([*cmd, str(path)], capture_output=True, text=True, timeout=60)
+
+
+def test_compose_file_matches_the_compose_spec_schema():
+    proc = check_jsonschema(COMPOSE)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_schema_check_rejects_a_broken_copy(tmp_path):
+    """The schema check can fail: `ports` as a string instead of a list."""
+    raw = _yaml().safe_load(COMPOSE.read_text())
+    raw["services"]["router"]["ports"] = f"{ROUTER_PORT}:{ROUTER_PORT}"
+    broken = tmp_path / "docker-compose.yml"
+    broken.write_text(_yaml().safe_dump(raw))
+    proc = check_jsonschema(broken)
+    assert proc.returncode != 0
+    assert "ports" in proc.stdout + proc.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# compose without docker: the service commands as local processes
+
+
+def localize(value: str, port: int, out: Path) -> str:
+    """A command argument as it applies outside the container."""
+    m = re.fullmatch(rf"tcp/(router|0\.0\.0\.0):{ROUTER_PORT}", value)
+    if m:
+        return f"tcp/127.0.0.1:{port}"
+    if value == OUT or value.startswith(OUT + "/"):
+        return str(out) + value[len(OUT) :]
+    if value.startswith(APP + "/"):
+        return str(ROOT) + value[len(APP) :]
+    return value
+
+
+def healthcheck_command(hc: dict, port: int) -> list[str]:
+    kind, exe, *rest = hc["test"]
+    assert kind == "CMD" and exe == "python", hc["test"]
+    assert sum(a.count(ROUTER_PORT) for a in rest) == 1, rest
+    return [sys.executable, *(a.replace(ROUTER_PORT, str(port)) for a in rest)]
+
+
+class LocalCompose:
+    """The services of docker-compose.yml as local processes, started in compose's order."""
+
+    def __init__(self, compose: dict, tmp_path: Path, overrides=()):
+        self.services = compose["services"]
+        self.port = free_port()
+        self.out = tmp_path / "out"
+        self.logs = tmp_path / "logs"
+        self.logs.mkdir()
+        self.overrides = list(overrides)
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def command(self, name: str) -> list[str]:
+        cmd = [localize(a, self.port, self.out) for a in self.services[name]["command"]]
+        if name != "router":
+            for o in self.overrides:
+                cmd += ["--set", o]
+        return [sys.executable, "-m", "railvbi.cli", *cmd]
+
+    def start(self, name: str, instance: str | None = None) -> subprocess.Popen:
+        instance = instance or name
+        with open(self.logs / f"{instance}.log", "wb") as log:
+            proc = subprocess.Popen(self.command(name), cwd=ROOT, stdin=subprocess.DEVNULL,
+                                    stdout=log, stderr=subprocess.STDOUT)  # fmt: skip
+        self.procs[instance] = proc
+        return proc
+
+    def log(self, instance: str) -> str:
+        path = self.logs / f"{instance}.log"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    def logs_text(self) -> str:
+        return "\n".join(f"--- {n}\n{self.log(n)[-2000:]}" for n in self.procs)
+
+    def wait_healthy(self, timeout: float) -> None:
+        """Run the router's healthcheck until it passes, as `condition: service_healthy` does."""
+        cmd = healthcheck_command(self.services["router"]["healthcheck"], self.port)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            assert self.procs["router"].poll() is None, self.logs_text()
+            if subprocess.run(cmd, capture_output=True, timeout=10).returncode == 0:
+                return
+            time.sleep(0.2)
+        pytest.fail(f"router not healthy within {timeout} s\n{self.logs_text()}")
+
+    def up(self) -> None:
+        """router, then (once it is healthy) bridge, vehicles and the interface."""
+        self.start("router")
+        self.wait_healthy(20.0)
+        self.start("bridge")
+        for i in range(replicas(self.services["vehicle"])):
+            self.start("vehicle", f"vehicle-{i + 1}")
+        self.start("interface")
+
+    def wait(self, instance: str, timeout: float) -> int:
+        try:
+            return self.procs[instance].wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"{instance} still running after {timeout} s\n{self.logs_text()}")
+
+    def wait_for_log(self, instance: str, text: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while text not in self.log(instance):
+            assert self.procs[instance].poll() is None, self.logs_text()
+            if time.monotonic() > deadline:
+                pytest.fail(f"no {text!r} from {instance} within {timeout} s\n{self.logs_text()}")
+            time.sleep(0.05)
+
+    def stop_all(self) -> None:
+        """SIGTERM to each process still running, by PID; SIGKILL after 5 s."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                try:
+                    os.kill(proc.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+
+
+def read_mcap_summary(path: Path):
+    with open(path, "rb") as f:
+        return make_reader(f).get_summary()
+
+
+def test_compose_services_run_as_local_processes(compose, tmp_path):
+    """The compose services, run without docker, finish a short run. The interface exits 0 and
+    writes histories.csv, summary.json and a finalized run.mcap. The participants exit 0, and
+    the router stops cleanly on SIGTERM, as `docker compose down` sends it."""
+    stack = LocalCompose(compose, tmp_path, overrides=["run.duration=0.2"])
+    try:
+        stack.up()
+        rc = stack.wait("interface", timeout=45)
+        assert rc == 0, stack.logs_text()
+        for name in stack.procs:
+            if name not in ("router", "interface"):
+                assert stack.wait(name, timeout=10) == 0, stack.logs_text()
+        os.kill(stack.procs["router"].pid, signal.SIGTERM)
+        assert stack.wait("router", timeout=10) == 0, stack.logs_text()
+    finally:
+        stack.stop_all()
+    out = stack.out
+    assert {"histories.csv", "summary.json", "run.mcap"} <= {p.name for p in out.iterdir()}
+    summary = json.loads((out / "summary.json").read_text())
+    n_vehicles = replicas(compose["services"]["vehicle"])
+    assert summary["steps"] == 200 and summary["transport"] == "zenoh"
+    assert summary["run_id"] == "compose" and len(summary["participants"]) == n_vehicles + 1
+    mcap = read_mcap_summary(out / "run.mcap")
+    assert mcap is not None and mcap.statistics.message_count > 0
+    assert all("/compose/" in ch.topic for ch in mcap.channels.values())
+
+
+def test_interface_stop_signal_finalizes_the_recording_within_the_grace_period(compose, tmp_path):
+    """`docker compose stop` in the middle of a run: the interface gets its stop_signal, aborts
+    the run, and exits 130 well within stop_grace_period. It leaves a finalized run.mcap and no
+    histories.csv or summary.json. The participants, told of the abort, exit 1."""
+    iface = compose["services"]["interface"]
+    sig = signal.Signals[iface["stop_signal"]]
+    grace = float(iface["stop_grace_period"].rstrip("s"))
+    stack = LocalCompose(compose, tmp_path)  # the full run: long enough to be interrupted
+    try:
+        stack.up()
+        stack.wait_for_log("interface", "participants joined", timeout=45)
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        os.kill(stack.procs["interface"].pid, sig)
+        rc = stack.wait("interface", timeout=grace)
+        elapsed = time.monotonic() - t0
+        assert rc == 130, stack.logs_text()
+        assert elapsed < grace / 3, elapsed
+        for name in stack.procs:
+            if name not in ("router", "interface"):
+                assert stack.wait(name, timeout=15) == 1, stack.logs_text()
+    finally:
+        stack.stop_all()
+    mcap = read_mcap_summary(stack.out / "run.mcap")
+    assert mcap is not None and mcap.statistics.message_count > 0
+    assert not (stack.out / "summary.json").exists()
+    assert not (stack.out / "histories.csv").exists()
