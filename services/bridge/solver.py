@@ -74,6 +74,8 @@ class BridgeSolver:
         E = np.zeros((model.n_dof, track.size))
         E[track, np.arange(track.size)] = 1.0
         self.G = self.integrator.solve(E)[track]
+        # modal models give every contact a dense row over all modes (dofs = 0..n-1)
+        self._dense_rows = getattr(model, "Phi", None) is not None
         self.state: State | None = None
         self._pending: tuple | None = None
         self._rows_block, self._rows = -1, None
@@ -166,7 +168,10 @@ class BridgeSolver:
         n_c = self.n_contacts
         F = np.zeros((n_c, n_c))
         on = np.flatnonzero(np.any(vals != 0.0, axis=1))  # contacts on the bridge
-        if on.size:
+        if on.size and self._dense_rows:  # modal model: rows are dense over all modes
+            V = vals[on]
+            F[np.ix_(on, on)] = V @ self.G @ V.T
+        elif on.size:
             w = dofs.shape[1]
             dn, vn = self._tpos[dofs[on].ravel()], vals[on]
             Gs = self.G[np.ix_(dn, dn)] * vn.ravel()[None, :]  # G W columns, w rows per contact

@@ -37,6 +37,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 
 class Scheme(enum.Enum):
@@ -108,11 +109,12 @@ class LinearIntegrator:
     ``M``, ``C``, ``K`` are scipy.sparse or dense arrays of shape (n, n). ``Khat`` is assembled
     and factorized once, at construction; the time loop only back-substitutes. The factorization
     suits the size: an explicit inverse for small dense systems (vehicles, n <= 64), a banded
-    Cholesky factor for banded SPD systems (beams), sparse LU otherwise.
+    Cholesky factor for SPD systems that are banded (beams) or become banded after a reverse
+    Cuthill-McKee reordering (frames), sparse LU otherwise.
     """
 
     DENSE_MAX = 64
-    BAND_MAX = 64
+    BAND_MAX = 400  # half-bandwidth up to which a banded Cholesky factor is used
 
     def __init__(self, M, C, K, params: IntegratorParams):
         self.params = params
@@ -129,13 +131,19 @@ class LinearIntegrator:
         self._Bv = (1 - am) * a2 * self.M + ((1 - af) * a4 - af) * self.C
         self._Ba = ((1 - am) * a3 - am) * self.M + (1 - af) * a5 * self.C
         self.Khat = sp.csc_matrix(Khat)
-        self._inv = self._band = self._lu = None
+        self._inv = self._band = self._lu = self._perm = None
         if self.n == 0:
             pass
         elif dense:
             self._inv = np.linalg.inv(Khat)
         else:
             self._band = _banded_cholesky(self.Khat, self.BAND_MAX)
+            if self._band is None:  # frames: reorder (reverse Cuthill-McKee) to a narrow band
+                perm = reverse_cuthill_mckee(sp.csr_matrix(self.Khat), symmetric_mode=True)
+                self._band = _banded_cholesky(self.Khat[perm][:, perm], self.BAND_MAX)
+                if self._band is not None:
+                    self._perm = perm
+                    self._iperm = np.argsort(perm)
             if self._band is None:
                 self._lu = spla.splu(self.Khat)
         self.n_factorizations = 1
@@ -147,10 +155,11 @@ class LinearIntegrator:
         if self._inv is not None:
             return self._inv @ rhs
         if self._band is not None:
-            x, info = _dpbtrs(self._band, rhs, lower=0)
+            b = rhs if self._perm is None else rhs[self._perm]
+            x, info = _dpbtrs(self._band, b, lower=0)
             if info:  # pragma: no cover - LAPACK argument error
                 raise RuntimeError(f"dpbtrs failed: {info}")
-            return x
+            return x if self._perm is None else x[self._iperm]
         return self._lu.solve(rhs)
 
     def increment_rhs(self, state: State, F_next: np.ndarray, F_prev: np.ndarray) -> np.ndarray:
