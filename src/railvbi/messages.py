@@ -476,7 +476,8 @@ class BridgeData(Message):
 
     d : free interface displacement d^B = W^T u_free at every contact (train order) [m]
     flexibility : interface flexibility F^B at the current contact positions, row-major [m/N]
-    uz, az : deck vertical displacement [m] and acceleration [m/s^2] at the monitors
+    uz, az : deck displacement [m] and acceleration [m/s^2] at the monitors: one block of all
+        monitors per component, vertical first, then lateral on 3D bridges
     """
 
     SCHEMA_NAME: ClassVar[str] = "railvbi.v1.BridgeData"

@@ -350,3 +350,19 @@ def test_bad_service_options_exit_2(tmp_path):
         p = subprocess.run([sys.executable, "-m", "railvbi.cli", *args], capture_output=True,
                            text=True, timeout=60)  # fmt: skip
         assert p.returncode == 2 and "error" in p.stderr, p.stderr
+
+
+def test_arch_example_zenoh_equals_inproc(tmp_path):
+    """The arch scenario (eight car3d coaches, 3D FE tied arch, three irregularities) over Zenoh
+    (ten processes) writes the same histories.csv, byte for byte, as in process."""
+    arch = str(ROOT / "scenarios" / "arch-bridge-8-cars.toml")
+    over = ["--set", "run.duration=0.05"]
+    outs = {}
+    for tr in ("zenoh", "inproc"):
+        out = tmp_path / tr
+        proc = subprocess.run([sys.executable, "-m", "railvbi.cli", "run", arch, "--out", str(out),
+                               "--transport", tr, *over], capture_output=True, text=True,
+                              timeout=300)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        outs[tr] = (out / "histories.csv").read_bytes()
+    assert outs["zenoh"] == outs["inproc"]

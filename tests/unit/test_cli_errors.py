@@ -81,6 +81,30 @@ CASES = [
     ("irregularity-file-short", GOOD + '\n[irregularity]\nkind = "file"\npath = "short.csv"\n',
      "irregularity.path", "covers"),
     ("toml-syntax", "[run\ndt = 1", "", "not valid TOML"),
+    ("car3d-on-2d-beam", GOOD.replace('kind = "sprung_mass"\nmass = 1000.0\nstiffness = 1.0e6',
+                                      'kind = "car3d"\npreset = "trailer"'), "vehicles[0].kind",
+     "needs a 3D bridge"),
+    ("frame-generator", GOOD.replace("spans = [10.0]\nEI = 1.0e9\nmass = 1000.0",
+                                     'kind = "frame3d"\ngenerator = "suspension"'),
+     "bridge.generator", "must be one of"),
+    ("frame-unknown-key", GOOD.replace("spans = [10.0]\nEI = 1.0e9\nmass = 1000.0",
+                                       'kind = "frame3d"\ngenerator = "arch"\nspans = [1.0]'),
+     "bridge.spans", "unknown key"),
+    ("frame-section-key", GOOD.replace("spans = [10.0]\nEI = 1.0e9\nmass = 1000.0",
+                                       'kind = "frame3d"\ngenerator = "box_girder"\n'
+                                       'spans = [10.0]\nsection = {E = 1e9}'),
+     "bridge.section.G", "missing"),
+    ("frame-explicit-missing", GOOD.replace("spans = [10.0]\nEI = 1.0e9\nmass = 1000.0",
+                                            'kind = "frame3d"\ngenerator = "explicit"'),
+     "bridge.nodes", "missing"),
+    ("frame-file-missing", GOOD.replace("spans = [10.0]\nEI = 1.0e9\nmass = 1000.0",
+                                        'kind = "frame3d"\nfile = "nope.toml"'),
+     "bridge.file", "not found"),
+    ("frame-modal-negative", GOOD.replace("spans = [10.0]\nEI = 1.0e9\nmass = 1000.0",
+                                          'kind = "frame3d"\ngenerator = "arch"\nmodal_modes = -2'),
+     "bridge.modal_modes", ">= 0"),
+    ("psd-component", GOOD + '\n[irregularity]\nkind = "psd"\nspectrum = "german-low"\n'
+     'components = ["vertical", "twist"]\n', "irregularity.components", "unknown item"),
 ]  # fmt: skip
 
 

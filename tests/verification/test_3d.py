@@ -140,3 +140,43 @@ def test_arch_example_runs_and_the_deck_moves(scenario_dir):
     assert np.abs(res.column("bridge.uy@37.5")).max() > 0.0
     P = np.array([res.column(f"vehicle0.wheelset1.P_{s}") for s in "LR"])
     assert P.min() > 0
+
+
+def test_2d_vehicles_on_the_3d_deck_centre_line_equal_the_2d_beam():
+    """car2d coaches and a moving force on the centre line of a straight 3D box girder give the
+    2D beam's results (vertical-only vehicles on a 3D bridge) to 1e-6 relative."""
+    raw3 = box_girder_3d(vertical_only=True)
+    raw2 = equivalent_2d(raw3)
+    raw2["vehicles"].append({"kind": "moving_force", "position": -60.0, "load": 1.5e5})
+    raw3 = copy.deepcopy(raw3)
+    raw3["vehicles"] = copy.deepcopy(raw2["vehicles"])
+    r3, r2 = run_scenario(validate(raw3, "3d")), run_scenario(validate(raw2, "2d"))
+    for name in ("bridge.uz@15.0", "bridge.az@45.0", "vehicle1.body.z.a", "vehicle0.contact2.force"):
+        a, b = r3.column(name), r2.column(name)
+        assert np.abs(a - b).max() <= 1e-6 * np.abs(b).max(), name
+
+
+def test_explicit_bridge_from_a_file_equals_the_generator(tmp_path):
+    """A simply supported deck given as nodes / elements / sections / supports in a file named by
+    the scenario gives the generator's box girder results exactly (same model)."""
+    n = 21
+    nodes = [[30.0 * i / (n - 1), 0.0, 0.0] for i in range(n)]
+    lines = ["nodes = [" + ", ".join(f"[{x!r}, 0.0, 0.0]" for x, _, _ in nodes) + "]",
+             "elements = [" + ", ".join(f"[{i}, {i + 1}, 0]" for i in range(n - 1)) + "]",
+             f"track = [{', '.join(str(i) for i in range(n))}]",
+             "[[sections]]", f"E = {E!r}", f"G = {E / 2.4!r}", "rho = 2500.0", "A = 8.0",
+             f"Iy = {EI / E!r}", "Iz = 60.0", "J = 20.0", f"mass_per_length = {MASS!r}",
+             "[[supports]]", "node = 0", 'type = "u v w rx"',
+             "[[supports]]", f"node = {n - 1}", 'type = "v w rx"']  # fmt: skip
+    (tmp_path / "deck.toml").write_text("\n".join(lines) + "\n")
+    raw = box_girder_3d(vertical_only=True)
+    raw["run"]["duration"] = 0.3
+    gen = copy.deepcopy(raw)
+    gen["bridge"]["spans"] = [30.0]
+    raw["bridge"] = {"kind": "frame3d", "generator": "explicit", "file": "deck.toml",
+                     "damping_ratio": 0.01}  # fmt: skip
+    raw["output"] = gen["output"] = {"monitors": [15.0]}
+    a = run_scenario(validate(raw, "explicit", tmp_path))
+    b = run_scenario(validate(gen, "generator", tmp_path))
+    rel = max_relative_difference(b.data, a.data)
+    assert rel.max() <= 1e-9, a.columns[int(np.argmax(rel))]
