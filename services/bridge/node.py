@@ -45,6 +45,11 @@ class BridgeNode(Participant):
         d, F = self.solver.predict(step)
         return self._message(step, d, F.ravel())
 
+    def ahead(self, step: int) -> None:
+        """F^B of the next step depends on the contact positions only: compute it now."""
+        if step <= self.n_steps:
+            self.solver.flexibility(step)
+
     def advance(self, solution: Solution) -> None:
         """Back-substitute every contact force (the bridge receives -lam)."""
         self.solver.advance(solution.lam)

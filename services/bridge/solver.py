@@ -79,6 +79,7 @@ class BridgeSolver:
         self.state: State | None = None
         self._pending: tuple | None = None
         self._rows_block, self._rows = -1, None
+        self._flex_cache: tuple | None = None
 
     @classmethod
     def for_train(cls, model, params: IntegratorParams, train, speed: float, monitor_x=()):
@@ -165,6 +166,16 @@ class BridgeSolver:
         du_free = self.integrator.solve(self.increment_rhs(step))
         dofs, vals = self.contact_rows(step)
         d = (vals * (self.state.u + du_free)[dofs]).sum(axis=1)
+        self._pending = (du_free, dofs, vals)
+        return d, self.flexibility(step)
+
+    def flexibility(self, step: int) -> np.ndarray:
+        """F^B = W^B^T Khat^-1 W^B at ``step`` (n_c, n_c) [m/N]. It depends on the contact
+        positions only, so it can be computed ahead (a distributed bridge does it while it waits
+        for the interface); the last one is cached."""
+        if self._flex_cache is not None and self._flex_cache[0] == step:
+            return self._flex_cache[1]
+        dofs, vals = self.contact_rows(step)
         n_c = self.n_contacts
         F = np.zeros((n_c, n_c))
         on = np.flatnonzero(np.any(vals != 0.0, axis=1))  # contacts on the bridge
@@ -177,8 +188,8 @@ class BridgeSolver:
             Gs = self.G[np.ix_(dn, dn)] * vn.ravel()[None, :]  # G W columns, w rows per contact
             Gs = Gs.reshape(w * on.size, on.size, w).sum(axis=2)
             F[np.ix_(on, on)] = (Gs.reshape(on.size, w, on.size) * vn[:, :, None]).sum(axis=1)
-        self._pending = (du_free, dofs, vals)
-        return d, F
+        self._flex_cache = (step, F)
+        return F
 
     def advance(self, lam: np.ndarray) -> None:
         """Back-substitute the contact forces ``lam`` [N] (force on the vehicles, +z) and update.

@@ -214,9 +214,10 @@ class InterfaceNode:
                             len(self.scenario.monitor_components))  # fmt: skip
 
     # -- gathering -------------------------------------------------------------------------------
-    def _wait(self, q: queue.SimpleQueue, deadline: float, what: str, resend=None):
+    def _wait(self, q: queue.SimpleQueue, deadline: float, what, resend=None):
         """The next data event before ``deadline`` (liveliness and joins handled on the way);
-        ``resend = (publisher, key, message)`` is published again every 0.5 s while waiting."""
+        ``resend = (publisher, key, message)`` is published again every 0.5 s while waiting.
+        ``what`` (a string, or a callable made into one only on timeout) names what is awaited."""
         next_resend = time.monotonic() + 0.5
         while True:
             now = time.monotonic()
@@ -229,6 +230,7 @@ class InterfaceNode:
                 ev = q.get(timeout=min(max(until - now, 0.0), self.POLL))
             except queue.Empty:
                 if time.monotonic() >= deadline:
+                    what = what() if callable(what) else what
                     lost = what.rsplit(" from ", 1)[-1] if " from " in what else ""
                     timeout = self.timeouts.join if resend is not None else self.timeouts.step
                     raise self._abort(f"no {what} within {timeout:g} s at step {self.step}",
@@ -266,14 +268,15 @@ class InterfaceNode:
             if early:
                 ev = early.pop(0)
             else:
-                missing = ", ".join(n for n in self.names if n not in got)
-                ev = self._wait(q, deadline, f"data of step {step} from {missing}", resend)
+                ev = self._wait(q, deadline, lambda got=got: f"data of step {step} from "
+                                + ", ".join(n for n in self.names if n not in got), resend)
             cls = VehicleData if ev.tag == "vdata" else BridgeData
             try:
                 msg = cls.from_bytes(ev.payload)
-                validate(msg, run_id=self.run_id)
             except MessageError as exc:
                 raise self._abort(f"bad message on {ev.key}: {exc}") from None
+            if msg.run_id != self.run_id:  # cannot happen on our keys; checked all the same
+                raise self._abort(f"{cls.__name__} of run {msg.run_id!r} on {ev.key}")
             name = "bridge" if cls is BridgeData else f"vehicle{msg.slot}"
             if name not in self.assigned:
                 raise self._abort(f"{cls.__name__} from {msg.sender}, which has not joined")

@@ -15,6 +15,7 @@ SIGTERM).
 from __future__ import annotations
 
 import os
+import queue
 import signal
 import socket
 import subprocess
@@ -40,7 +41,15 @@ class ServiceError(Exception):
 
 class RunRecorder:
     """Records every message of a run into ``run.mcap``: topic = key, schema from the key,
-    log time = simulation time of the message's step."""
+    log time = simulation time of the message's step.
+
+    The MCAP writing runs on a writer thread, off the interface's critical path: ``record``
+    only queues the bytes. ``flush`` (once per step) queues a chunk boundary and waits until the
+    previous one is on disk, so at most the last step is in flight when the process is killed.
+    """
+
+    _FLUSH = object()
+    _STOP = object()
 
     def __init__(self, path: Path, scenario, run_id: str, scenario_text: str, overrides):
         from railvbi.recording import Recorder
@@ -55,20 +64,57 @@ class RunRecorder:
         if irr["kind"] == "file":  # the profile too, so that the log alone reproduces the run
             attachments["irregularity.csv"] = (Path(scenario.base_dir) / irr["path"]).read_bytes()
         self.recorder = Recorder(path, metadata=meta, attachments=attachments)
-        self._lock = threading.Lock()
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._flushed = threading.Condition()
+        self._n_flush_sent = 0
+        self._n_flushed = 0
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._writer, name="mcap-writer", daemon=True)
+        self._thread.start()
+
+    def _writer(self) -> None:
+        rec = self.recorder
+        while True:
+            item = self._queue.get()
+            if item is self._STOP:
+                return
+            try:
+                if item is self._FLUSH:
+                    rec.flush()
+                    with self._flushed:
+                        self._n_flushed += 1
+                        self._flushed.notify_all()
+                    continue
+                key, payload, step = item
+                name = schema_name_for_key(key)
+                rec.register(key, name, schema_for(name))
+                rec.write(key, payload, int(round(step * self.dt * 1e9)))
+            except BaseException as exc:  # reported to the interface at its next flush
+                self._error = exc
+                with self._flushed:
+                    self._n_flushed = 1 << 62
+                    self._flushed.notify_all()
+                return
 
     def record(self, key: str, payload: bytes, step: int) -> None:
-        """Write one message (registering its channel on first use)."""
-        name = schema_name_for_key(key)
-        self.recorder.register(key, name, schema_for(name))
-        self.recorder.write(key, payload, int(round(step * self.dt * 1e9)))
+        """Queue one message for writing (registering its channel on first use)."""
+        self._queue.put((key, payload, step))
 
     def flush(self) -> None:
-        """Make the messages so far durable (one chunk per step)."""
-        self.recorder.flush()
+        """End the step: its messages become one chunk; wait for the previous step's chunk."""
+        self._queue.put(self._FLUSH)
+        self._n_flush_sent += 1
+        with self._flushed:
+            self._flushed.wait_for(lambda: self._n_flushed >= self._n_flush_sent - 1, timeout=30)
+        if self._error is not None:
+            raise RuntimeError(f"recording failed: {self._error}") from self._error
 
     def close(self) -> None:
-        """Finalize the file (summary and index)."""
+        """Write what is queued, then finalize the file (summary and index)."""
+        if self._thread.is_alive():
+            self._queue.put(self._FLUSH)
+            self._queue.put(self._STOP)
+            self._thread.join(timeout=60)
         self.recorder.close()
 
 

@@ -90,6 +90,9 @@ class Participant:
         """Back-substitute this participant's slice of the solution of the current step."""
         raise NotImplementedError
 
+    def ahead(self, step: int) -> None:
+        """Work for ``step`` that needs no solution, done while waiting for one (default none)."""
+
     @property
     def data_key(self) -> str:
         """Key this participant publishes its step data on."""
@@ -117,6 +120,7 @@ class Participant:
         pub.put(init)
         self.step = 1
         pub.put(self.data(1).to_bytes())
+        self.ahead(2)
         finished = False
         while True:
             ev = self._next(q, self.timeouts.step, f"solution of step {self.step}")
@@ -145,6 +149,8 @@ class Participant:
             pub.put(self.data(self.step).to_bytes())
             if self.step > self.n_steps:
                 finished = True
+            else:
+                self.ahead(self.step + 1)
 
     def _decode(self, cls, ev: Event):
         try:
