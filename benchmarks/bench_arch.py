@@ -63,6 +63,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 BENCH_DIR = Path(__file__).resolve().parent
 if str(BENCH_DIR) not in sys.path:  # run from elsewhere: bench_solvers lives next to this file
     sys.path.insert(0, str(BENCH_DIR))
@@ -189,6 +191,11 @@ def main(argv=None) -> int:
     print(f"  run       : v = {sc.run['speed']} m/s, dt = {sc.run['dt']} s, {sc.run['integrator']} "
           f"rho_inf = {sc.run['rho_inf']}, {n_steps} steps ({args.duration:g} s), "
           f"{irr['kind']} {irr.get('spectrum', '')} seed {irr.get('seed', '-')}")  # fmt: skip
+    x = train.contact_x0[None, :] + sc.run["speed"] * sc.run["dt"] * np.arange(n_steps + 1)[:, None]
+    on_deck = np.count_nonzero((x >= 0.0) & (x <= sc.bridge_length), axis=1)
+    print(f"  on deck   : contacts on the bridge per step: max {on_deck.max()}, mean "
+          f"{on_deck.mean():.1f} of {train.n_constraints} (F^B of llm grows with them; see "
+          "--set vehicles.0.position)")  # fmt: skip
     print(f"  repeats   : {args.repeats}, interleaved, rotating order"
           f"{'' if args.no_warmup else ', after one warm-up run of each case'}")  # fmt: skip
     load = env["loadavg_start"]
@@ -327,6 +334,7 @@ def main(argv=None) -> int:
             "steps": n_steps,
             "modal_modes": args.modes,
             "bridge_dofs": n_dof,
+            "contacts_on_bridge": {"max": int(on_deck.max()), "mean": float(on_deck.mean())},
             "repeats": args.repeats,
             "warmup": not args.no_warmup,
             "environment": {

@@ -63,7 +63,9 @@ class RunRecorder:
         irr = scenario.irregularity
         if irr["kind"] == "file":  # the profile too, so that the log alone reproduces the run
             attachments["irregularity.csv"] = (Path(scenario.base_dir) / irr["path"]).read_bytes()
-        self.recorder = Recorder(path, metadata=meta, attachments=attachments)
+        # uncompressed chunks: one chunk per step is small and float payloads barely compress
+        # (about 9%), while zstd doubles the cost of a step's flush
+        self.recorder = Recorder(path, metadata=meta, attachments=attachments, compression="none")
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._flushed = threading.Condition()
         self._n_flush_sent = 0
