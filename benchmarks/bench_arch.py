@@ -143,7 +143,7 @@ def main(argv=None) -> int:
                         help="scenario file (default scenarios/arch-bridge-8-cars.toml)")  # fmt: skip
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scenario value, as 'railvbi run --set' (repeatable; "
-                        "run.duration and bridge.modal_modes are set by this script)")  # fmt: skip
+                        "not run.duration or bridge.modal_modes: use --duration, --modes)")  # fmt: skip
     parser.add_argument("--duration", type=float, default=0.3,
                         help="simulated time per run [s] (default 0.3; dt = 1 ms)")  # fmt: skip
     parser.add_argument("--modes", type=int, default=60,
@@ -169,6 +169,9 @@ def main(argv=None) -> int:
         parser.error("--repeats must be >= 1")
     if args.modes < 1:
         parser.error("--modes must be >= 1")
+    for text in args.set:
+        if text.split("=", 1)[0].strip() in ("run.duration", "bridge.modal_modes"):
+            parser.error(f"--set {text}: use --duration / --modes (the script sets these keys)")
     try:
         scs = {m: build(args, m, args.duration) for m in MODELS}
         warm = {m: build(args, m, min(args.duration, 0.02)) for m in MODELS}

@@ -324,14 +324,7 @@ class InterfaceNode:
                 ev = q.get(timeout=min(remaining, self.POLL))
             except queue.Empty:
                 continue
-            if ev.tag == "join":
-                self._on_join(ev)
-            elif ev.tag == "alive":
-                name = ev.key.rsplit("/", 1)[-1]
-                if ev.alive:
-                    self.alive.add(name)
-                elif name in self.assigned:
-                    raise self._abort(f"lost participant {name} while joining", name)
+            self._filter(ev)  # joins and liveliness; data cannot come before the Start
 
     def _join_timeout(self, missing) -> JoinTimeout:
         joined = sorted(self.assigned)
