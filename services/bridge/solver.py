@@ -182,12 +182,13 @@ class BridgeSolver:
         if on.size and self._dense_rows:  # modal model: rows are dense over all modes
             V = vals[on]
             F[np.ix_(on, on)] = V @ self.G @ V.T
-        elif on.size:
-            w = dofs.shape[1]
-            dn, vn = self._tpos[dofs[on].ravel()], vals[on]
-            Gs = self.G[np.ix_(dn, dn)] * vn.ravel()[None, :]  # G W columns, w rows per contact
-            Gs = Gs.reshape(w * on.size, on.size, w).sum(axis=2)
-            F[np.ix_(on, on)] = (Gs.reshape(on.size, w, on.size) * vn[:, :, None]).sum(axis=1)
+        elif on.size:  # W^B restricted to the track DOFs, nonzero entries only: Ws G Ws^T
+            v = vals[on]
+            nz = v != 0.0
+            rows = np.broadcast_to(np.arange(on.size)[:, None], v.shape)[nz]
+            Ws = sp.csr_matrix((v[nz], (rows, self._tpos[dofs[on][nz]])),
+                               shape=(on.size, self.G.shape[0]))  # fmt: skip
+            F[np.ix_(on, on)] = (Ws @ (Ws @ self.G).T).T
         self._flex_cache = (step, F)
         return F
 

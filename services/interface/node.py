@@ -35,7 +35,13 @@ from railvbi.messages import (
     validate,
 )
 from railvbi.participant import RunFailed, Timeouts
-from railvbi.runner import RunResult, assemble_row, history_columns, make_summary
+from railvbi.runner import (
+    RunResult,
+    assemble_row,
+    fill_wheel_columns,
+    history_columns,
+    make_summary,
+)
 from railvbi.scenario import Scenario
 from railvbi.transport import Transport
 
@@ -188,6 +194,7 @@ class InterfaceNode:
             if self.progress is not None:
                 self.progress(step, self.n_steps)
         wall = time.perf_counter() - t0
+        fill_wheel_columns(cols, data, self.train)
         summary = make_summary(cols, data, sc, "llm", self.n_steps, wall, setup_s)
         summary.update(transport="zenoh", run_id=self.run_id, participants=self.names)
         result = RunResult(cols, data, summary)

@@ -468,10 +468,11 @@ def rebuild_histories(log: RunLog, scenario) -> Histories:
     Histories
         The longest complete prefix of rows; ``complete`` says whether it is all of them.
     """
-    from railvbi.runner import assemble_row, history_columns
+    from railvbi.runner import assemble_row, fill_wheel_columns, history_columns
 
     train = scenario.build_train()
-    cols = history_columns(train, scenario.monitors)
+    cols = history_columns(train, scenario.monitors, scenario.monitor_components)
+    n_comp = len(scenario.monitor_components)
     slices = train.slices
     slots = [k for k, v in enumerate(train.vehicles) if v.model.is_constrained]
     names = [f"vehicle{k}" for k in slots] + ["bridge"]
@@ -538,7 +539,7 @@ def rebuild_histories(log: RunLog, scenario) -> Histories:
                 per_vehicle.append((v.u, v.a, lam[s]))
         b = got["bridge"]
         try:
-            r = assemble_row(step * dt, b.uz, b.az, train, per_vehicle)
+            r = assemble_row(step * dt, b.uz, b.az, train, per_vehicle, n_comp)
         except ValueError as exc:
             r, detail = None, str(exc)
         else:
@@ -573,7 +574,7 @@ def rebuild_histories(log: RunLog, scenario) -> Histories:
             break
         rows.append(row(step, got, np.asarray(sol.lam)))
         t_end = last
-    data = np.vstack(rows)
+    data = fill_wheel_columns(cols, np.vstack(rows), train)
     return Histories(cols, data, n_steps, names, not problem, problem, t0, t_end, first_ns)
 
 

@@ -95,8 +95,8 @@ def assemble_row(t: float, uz, az, train: Train, per_vehicle, n_comp: int = 1) -
             u, a, lam = pv
             parts.append(np.column_stack([u, a]).ravel())
             parts.append(lam)
-            if tv.model.kind == "car3d":
-                parts.append(_wheel_block(tv.model, lam))
+            if tv.model.kind == "car3d":  # filled in after the run: fill_wheel_columns
+                parts.append(np.zeros(4 * len(WHEEL_COLUMNS)))
     return np.concatenate(parts)
 
 
@@ -107,14 +107,24 @@ def _monitor_block(uz, az, n_comp: int) -> np.ndarray:
     return np.stack([u, a], axis=-1).transpose(1, 0, 2).ravel()
 
 
-def _wheel_block(model, lam) -> np.ndarray:
-    """P_L, P_R, H, Q/P and unloading of each wheelset of a car3d vehicle (WHEEL_COLUMNS)."""
+def fill_wheel_columns(columns, data: np.ndarray, train: Train) -> np.ndarray:
+    """Compute the car3d wheel indicator columns (WHEEL_COLUMNS) of ``data`` from its contact
+    force columns, for all rows at once (in place; returns ``data``)."""
     from railvbi.vehicle.car3d import wheel_indicators
 
-    w = wheel_indicators(lam, model, model.static_contact_forces)
-    cols = [w.P_left, w.P_right, w.H, w.Q_over_P_left, w.Q_over_P_right, w.unloading_left,
-            w.unloading_right]  # fmt: skip
-    return np.column_stack(cols).ravel()
+    index = {c: i for i, c in enumerate(columns)}
+    for k, tv in enumerate(train.vehicles):
+        if tv.model.kind != "car3d":
+            continue
+        m = tv.model
+        lam = data[:, [index[f"vehicle{k}.contact{j}.force"] for j in range(m.n_contacts)]]
+        w = wheel_indicators(lam, m, m.static_contact_forces)
+        values = (w.P_left, w.P_right, w.H, w.Q_over_P_left, w.Q_over_P_right, w.unloading_left,
+                  w.unloading_right)  # fmt: skip
+        for i in range(4):
+            for name, v in zip(WHEEL_COLUMNS, values, strict=True):
+                data[:, index[f"vehicle{k}.wheelset{i + 1}.{name}"]] = v[:, i]
+    return data
 
 
 def make_stepper(sim: Simulation, solver: str, sc: Scenario):
@@ -153,6 +163,7 @@ def run_scenario(
         if progress is not None:
             progress(step, n_steps)
     wall = time.perf_counter() - t0
+    fill_wheel_columns(cols, data, train)
     summary = make_summary(cols, data, sc, solver, n_steps, wall, setup_s)
     if isinstance(obj, IterativeSolver):
         it = np.array(obj.iterations)
