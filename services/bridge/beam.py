@@ -189,7 +189,7 @@ def natural_frequencies(M, K, n: int) -> np.ndarray:
     """The ``n`` lowest natural frequencies [Hz] of ``K phi = omega^2 M phi``."""
     size = M.shape[0]
     n = min(n, size)
-    if size <= 3000:
+    if size <= 500 or n >= size - 1:
         Md = M.toarray() if sp.issparse(M) else np.asarray(M)
         Kd = K.toarray() if sp.issparse(K) else np.asarray(K)
         w2 = sla.eigh(Kd, Md, eigvals_only=True, subset_by_index=[0, n - 1])

@@ -82,9 +82,11 @@ def cmd_modes(args) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
-    print(f"bridge: {sc.bridge_length:g} m, spans {sc.bridge['spans']}")
-    for i, f in enumerate(report["bridge"]["frequencies_hz"], start=1):
-        print(f"  mode {i:2d}  {f:10.4f} Hz")
+    spans = f", spans {sc.bridge['spans']}" if "spans" in sc.bridge else ""
+    print(f"bridge: {sc.bridge_length:g} m{spans}")
+    types = report["bridge"].get("mode_types") or [""] * len(report["bridge"]["frequencies_hz"])
+    for i, (f, kind) in enumerate(zip(report["bridge"]["frequencies_hz"], types, strict=True), 1):
+        print(f"  mode {i:2d}  {f:10.4f} Hz  {kind}".rstrip())
     for v in report["vehicles"]:
         print(f"vehicle{v['index']} ({v['kind']}), wheels held on a rigid rail:")
         if not v["modes"]:

@@ -39,10 +39,18 @@ def vehicle_modes(model: VehicleModel) -> list[dict]:
 
 def scenario_modes(sc: Scenario, count: int = 6) -> dict:
     """Bridge frequencies (``count`` lowest) and vehicle modes of scenario ``sc``."""
-    beam = sc.build_bridge()
+    bridge = sc.build_bridge()
     train = sc.build_train()
+    if sc.bridge["kind"] == "frame3d":
+        from railvbi.bridge.frame3d import describe_modes
+
+        modes = describe_modes(getattr(bridge, "full", bridge), count)
+        freqs = [float(f) for f, _ in modes]
+        kinds = [str(k) for _, k in modes]
+    else:
+        freqs, kinds = natural_frequencies(bridge.M, bridge.K, count).tolist(), None
     return {
-        "bridge": {"frequencies_hz": natural_frequencies(beam.M, beam.K, count).tolist()},
+        "bridge": {"frequencies_hz": freqs, **({"mode_types": kinds} if kinds else {})},
         "vehicles": [
             {"index": k, "kind": tv.model.kind, "modes": vehicle_modes(tv.model)}
             for k, tv in enumerate(train.vehicles)
