@@ -351,7 +351,7 @@ def test_a_crashed_log_is_recovered_exported_in_part_and_verified_in_part(capsys
     assert "did not finish" in e.stderr and "Traceback" not in e.stderr
     rows = (out / "histories.csv").read_text().splitlines()
     full = (recorded / "histories.csv").read_text().splitlines()
-    assert 1 < len(rows) < len(full) and rows == full[: len(rows)]
+    assert len(rows) > 1 and len(rows) < len(full) and rows == full[: len(rows)]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False and summary["steps"] == len(rows) - 2
     assert summary["planned_steps"] == N_STEPS

@@ -34,7 +34,7 @@ def test_integrator_is_second_order_in_time(make):
     dts = np.array([1 / 100, 1 / 200, 1 / 400])
     err = [abs(integrate_sdof(make(dt), round(1 / dt)) - sdof_exact(1.0)) for dt in dts]
     slope = np.polyfit(np.log(dts), np.log(err), 1)[0]
-    assert 1.9 < slope < 2.1, slope
+    assert slope > 1.9 and slope < 2.1, slope
 
 
 def test_newmark_conserves_energy_of_undamped_oscillator():
