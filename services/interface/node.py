@@ -275,8 +275,14 @@ class InterfaceNode:
             if early:
                 ev = early.pop(0)
             else:
-                ev = self._wait(q, deadline, lambda got=got: f"data of step {step} from "
-                                + ", ".join(n for n in self.names if n not in got), resend)
+                ev = self._wait(
+                    q,
+                    deadline,
+                    lambda got=got: (
+                        f"data of step {step} from " + ", ".join(n for n in self.names if n not in got)
+                    ),
+                    resend,
+                )
             cls = VehicleData if ev.tag == "vdata" else BridgeData
             try:
                 msg = cls.from_bytes(ev.payload)
