@@ -141,8 +141,9 @@ def floor_run(sc) -> dict:
     product with the stacked state and one back-substitution), d^B from the contact rows, F^B of
     the contacts on the deck (the bridge's own kernel), every vehicle group's free response and
     d^V (one stacked product each), the n_c x n_c Cholesky solve of FV + FB, the vehicles' and the
-    bridge's back-substitutions and Newmark updates. Contact rows are tabulated before the clock
-    starts (the solver tabulates them in blocks too). Moving forces are not part of the floor.
+    bridge's back-substitutions and Newmark updates. The contact rows are part of the floor (issue
+    11 lists them): the bridge's kernel tabulates them in blocks of steps inside the clock, as the
+    solver does. Moving forces are not part of the floor.
 
     Also times ``HistoryRecorder.record`` per step (the recording an in-process run adds).
     Returns {"us_per_step", "history_us_per_step"}.
@@ -170,22 +171,21 @@ def floor_run(sc) -> dict:
     b = sim.bridge
     ib = b.integrator
     nB, n_c = b.model.n_dof, sim.n_c
-    rows = [tuple(a.copy() for a in b.contact_rows(k)) for k in range(1, n + 1)]
-    on = [b.contacts_on(k) for k in range(1, n + 1)]
     groups = [(g, c, g.count, g.n_dof) for g, _, c in sim.groups]
     S = [g.S.copy() for g, *_ in groups]
     s = b.s.copy()
     FV, r = sim.FV, sim.r_table
     dposv = sla.lapack.dposv
     mm = np.matmul
+    b._rows_block = -1  # every block of contact rows tabulated inside the clock
     gc.collect()
     t0 = time.perf_counter()
     for k in range(1, n + 1):
-        dofs, vals = rows[k - 1]
+        dofs, vals = b.contact_rows(k)  # tabulated in blocks of steps, as the solver does
         du = ib.P @ s if ib.P is not None else ib.solve(ib.Kbar @ s)
         dB = (vals * (s[:nB] + du)[dofs]).sum(axis=1)
         FB = np.zeros((n_c, n_c))
-        o = on[k - 1]
+        o = b.contacts_on(k)
         if o.size:
             FB[np.ix_(o, o)] = b._flexibility_on(dofs[o], vals[o])
         dV = np.empty(n_c)

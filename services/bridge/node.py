@@ -38,6 +38,7 @@ class BridgeNode(Participant):
     def initialize(self, start: Start) -> BridgeData:
         """The bridge at rest; step-0 message with the monitors."""
         self.solver.initialize()
+        self.solver.last_step = self.n_steps
         return self._message(0, np.zeros(0), None)
 
     def data(self, step: int) -> BridgeData:

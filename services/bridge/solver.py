@@ -16,6 +16,8 @@ F^B uses the flexibility Khat^-1 restricted to the track DOFs, computed once (do
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -84,12 +86,15 @@ class BridgeSolver:
         self._F_next: np.ndarray | None = None
         self._pending: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._rows_block = -1
+        self.last_step: int | None = None  # the run's last step, once known: rows stop there
         self._rows: tuple[np.ndarray, np.ndarray] = (empty, empty.astype(float))
         self._on: np.ndarray = np.zeros((0, 0), dtype=bool)
         self._loads_block = -1
         self._load_rows: tuple[np.ndarray, np.ndarray] = (empty, empty.astype(float))
         self._flex_cache: tuple[int, np.ndarray] | None = None
         self._tpos_safe: np.ndarray | None = None
+        self._gs_cache: tuple[np.ndarray, np.ndarray] | None = None  # (group DOFs, G gathered)
+        self._gwin: np.ndarray | None = None  # windows of consecutive columns of G
         self.initialize()
 
     @classmethod
@@ -148,19 +153,22 @@ class BridgeSolver:
         Positions are known in advance (x0 + v t), so rows are tabulated for blocks of steps.
         """
         block = step // self.ROW_BLOCK
-        if self._rows_block != block:
+        i = step - block * self.ROW_BLOCK
+        if self._rows_block != block or i >= self._rows[0].shape[0]:
             first = block * self.ROW_BLOCK
-            steps = np.arange(first, first + self.ROW_BLOCK)
+            stop = first + self.ROW_BLOCK
+            if self.last_step is not None:  # no rows for steps after the run (short runs)
+                stop = min(stop, max(self.last_step + 1, step + 1))
+            steps = np.arange(first, stop)
             x = self.contact_x0[None, :] + self.speed * (steps[:, None] * self.params.dt)
-            reps = self.ROW_BLOCK
+            reps = steps.size
             dofs, vals = self.model.contact_rows(
                 x.ravel(), self.contact_kinds * reps, np.tile(self.contact_y, reps)
             )
-            shape = (self.ROW_BLOCK, self.n_contacts, dofs.shape[1])
+            shape = (reps, self.n_contacts, dofs.shape[1])
             self._rows = (dofs.reshape(shape), vals.reshape(shape))
             self._on = np.any(self._rows[1] != 0.0, axis=2)  # contacts on the bridge, per step
             self._rows_block = block
-        i = step - block * self.ROW_BLOCK
         return self._rows[0][i], self._rows[1][i]
 
     def contacts_on(self, step: int) -> np.ndarray:
@@ -227,16 +235,18 @@ class BridgeSolver:
         return d, self.flexibility(step)
 
     DENSE_TRACK = 128  # up to this many track DOFs, F^B = V G V^T with dense rows V
-    GATHER_RATIO = 4  # gather G at the contacts' DOFs while they are <= track DOFs / this
+    GATHER_MAX = 64  # up to this many contact DOFs on the deck, G is gathered at them each step
 
     def flexibility(self, step: int) -> np.ndarray:
         """F^B = W^B^T Khat^-1 W^B at ``step`` (n_c, n_c) [m/N]. It depends on the contact
         positions only, so it can be computed ahead (a distributed bridge does it while it waits
-        for the interface); the last one is cached.
+        for the interface); the last one is cached. It is exactly symmetric: its upper triangle
+        mirrored below, as ``messages.unpack_flexibility`` rebuilds it from a BridgeData (so
+        both runtimes solve the same matrix bit for bit).
 
         Only the contacts on the bridge have nonzero rows. With few track DOFs the rows are made
-        dense (V G V^T); with few contacts on the deck G is gathered at their DOFs; otherwise
-        the sparse rows multiply G (Ws G Ws^T)."""
+        dense (V G V^T); otherwise G is gathered at the DOFs of the contacts, grouped by the DOFs
+        they share, and kept from step to step (``_flexibility_grouped``)."""
         if self._flex_cache is not None and self._flex_cache[0] == step:
             return self._flex_cache[1]
         dofs, vals = self.contact_rows(step)
@@ -245,9 +255,9 @@ class BridgeSolver:
         F = np.zeros((n_c, n_c))
         if on.size and on[-1] - on[0] + 1 == on.size:  # a contiguous run of contacts (a train)
             i, j = on[0], on[-1] + 1
-            F[i:j, i:j] = self._flexibility_on(dofs[i:j], vals[i:j])
+            F[i:j, i:j] = _mirrored(self._flexibility_on(dofs[i:j], vals[i:j]))
         elif on.size:
-            F[np.ix_(on, on)] = self._flexibility_on(dofs[on], vals[on])
+            F[np.ix_(on, on)] = _mirrored(self._flexibility_on(dofs[on], vals[on]))
         self._flex_cache = (step, F)
         return F
 
@@ -265,15 +275,68 @@ class BridgeSolver:
             V = np.zeros((n_on, n_t))
             np.add.at(V, (np.repeat(np.arange(n_on), k), pos.ravel()), vals.ravel())
             return (V @ G) @ V.T
-        if n_on * k * self.GATHER_RATIO <= n_t:
+        if n_on * k <= self.GATHER_MAX:  # few contact DOFs: gather G at them, every step
             f, w = pos.ravel(), vals.ravel()
             Gs = G[f[:, None], f]  # (n_on k, n_on k)
             T = (Gs * w).reshape(n_on * k, n_on, k).sum(axis=2) * w[:, None]
             return T.reshape(n_on, k, n_on).sum(axis=1)
-        nz = vals != 0.0
-        rows = np.broadcast_to(np.arange(n_on)[:, None], vals.shape)[nz]
-        Ws = sp.csr_matrix((vals[nz], (rows, pos[nz])), shape=(n_on, n_t))
-        return (Ws @ (Ws @ G).T).T
+        return self._flexibility_grouped(pos, vals)
+
+    def _flexibility_grouped(self, pos: np.ndarray, vals: np.ndarray) -> np.ndarray:
+        """F^B = V G_s V^T with the contacts grouped by the track DOFs they load.
+
+        Consecutive contacts whose rows use the same DOFs (the vertical and lateral contacts of a
+        wheelset on one element) form a group; G_s is G gathered at each group's DOFs once
+        (m groups x k DOFs), kept from step to step with only the blocks of the groups that moved
+        to another element gathered again, and F^B is two batched products with the groups' rows.
+        G_s always equals ``G[u][:, u]`` exactly, whatever the order of the calls."""
+        n_on, k = pos.shape
+        new = np.ones(n_on, dtype=bool)
+        new[1:] = (pos[1:] != pos[:-1]).any(axis=1)
+        starts = np.flatnonzero(new)
+        m = starts.size
+        counts = np.diff(np.append(starts, n_on))
+        c = int(counts.max())
+        Gs = self._gathered(pos[starts]).reshape(m, k, m * k)
+        if c * m == n_on:  # every group the same size (the usual case): no padding
+            Vg, sel = vals.reshape(m, c, k), None
+        else:
+            grp = np.repeat(np.arange(m), counts)
+            slot = np.arange(n_on) - starts[grp]
+            Vg = np.zeros((m, c, k))
+            Vg[grp, slot] = vals
+            sel = grp * c + slot
+        X = np.matmul(Vg, Gs).reshape(m * c, m, k).transpose(1, 0, 2)  # rows of V G_s by group
+        F = np.matmul(X, Vg.transpose(0, 2, 1)).transpose(1, 0, 2).reshape(m * c, m * c)
+        return F if sel is None else F[np.ix_(sel, sel)]
+
+    def _gathered(self, U: np.ndarray) -> np.ndarray:
+        """``G[u][:, u]`` for the group DOFs ``U`` (m, k), u = U.ravel(): the previous call's gather
+        when no group moved, with the rows and columns of a few moved groups gathered again, else
+        gathered anew (by windows of k consecutive columns when each group's DOFs are consecutive,
+        as an element's are: a third of the time of an element-by-element gather)."""
+        G, u = self.G, U.ravel()
+        m, k = U.shape
+        cache = self._gs_cache
+        if cache is not None and cache[0].shape == U.shape:
+            U0, Gs = cache
+            changed = np.flatnonzero((U != U0).any(axis=1))
+            if changed.size * 4 <= m:
+                for g in changed:
+                    r, b = U[g], slice(g * k, (g + 1) * k)
+                    Gs[b, :] = G[r[:, None], u]
+                    Gs[:, b] = G[u[:, None], r]
+                U0[changed] = U[changed]
+                return Gs
+        a = U[:, 0]
+        if k > 1 and (U == a[:, None] + np.arange(k)).all():
+            if self._gwin is None or self._gwin.shape[-1] != k:
+                self._gwin = np.lib.stride_tricks.sliding_window_view(G, k, axis=1)
+            Gs = self._gwin[u[:, None], a].reshape(m * k, m * k)
+        else:
+            Gs = G[u[:, None], u]
+        self._gs_cache = (U.copy(), Gs)
+        return Gs
 
     def advance(self, lam: np.ndarray) -> None:
         """Back-substitute the contact forces ``lam`` [N] (force on the vehicles, +z) and update.
@@ -310,3 +373,17 @@ class BridgeSolver:
             np.concatenate([(v * u[d]).sum(axis=1) for d, v in self._mon]),
             np.concatenate([(v * a[d]).sum(axis=1) for d, v in self._mon]),
         )
+
+
+@functools.lru_cache(maxsize=32)
+def _lower(n: int) -> tuple[np.ndarray, np.ndarray]:
+    i, j = np.tril_indices(n, -1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
+
+
+def _mirrored(F: np.ndarray) -> np.ndarray:
+    """``F`` (square) with its strict lower triangle replaced by the upper one, in place."""
+    i, j = _lower(F.shape[0])
+    F[i, j] = F[j, i]
+    return F

@@ -82,6 +82,7 @@ class Simulation:
             for i, k in enumerate(ks):
                 self.vehicles[k] = VehicleView(group, i)
         self.bridge = BridgeSolver.for_train(bridge_model, params, train, speed, monitor_x)
+        self.bridge.last_step = self.n_steps
         self.FV = assemble_vehicle_flexibility(
             [v.flexibility for v in self.vehicles if v is not None],
             [s for v, s in zip(self.vehicles, self.slices, strict=True) if v is not None],

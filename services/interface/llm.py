@@ -9,9 +9,10 @@ the contacts, the multipliers lam := lam^V = -lam^B and the auxiliary-point disp
 
 F^V is block diagonal over the vehicles. The system is exact for linear subsystems: no iteration.
 It is symmetric positive definite (Cholesky) unless a vehicle's F^V is not symmetric (car3d with
-lateral creep, docs/formulation.md §14): then it is solved by LU with partial pivoting, with F^B taken
-from its upper triangle (as the distributed bridge sends it), so both runtimes solve the same
-matrix.
+lateral creep, docs/formulation.md §14): then it is solved by LU with partial pivoting. F^B must be
+exactly symmetric: ``BridgeSolver.flexibility`` gives its upper triangle mirrored below, as
+``messages.unpack_flexibility`` rebuilds it from the upper triangle a distributed bridge sends, so
+both runtimes solve the same matrix.
 """
 
 from __future__ import annotations
@@ -49,8 +50,7 @@ def solve_interface(
         if info != 0:
             raise np.linalg.LinAlgError(f"interface system is not positive definite (info {info})")
     else:
-        upper = np.triu(FB)
-        lam, info = _dgesv(FV + (upper + np.triu(upper, 1).T), dB + r - dV)[2:]
+        lam, info = _dgesv(FV + FB, dB + r - dV)[2:]
         if info != 0:
             raise np.linalg.LinAlgError(f"interface system is singular (info {info})")
     uf = dV + FV @ lam
