@@ -13,6 +13,12 @@ Wall time of fresh processes, run interleaved ``--repeats`` times (the order rot
 - ``yang-yau``: ``railvbi run scenarios/yang-yau-sprung-mass.toml --out TMP`` (900 steps), with its
   time loop (``summary.json`` ``wall_time_s``) reported apart.
 
+The children run as an installed package runs: with Python's bytecode cache (``pip install``
+compiles it at install time, an editable install writes it at the first import). The measuring
+environment's ``PYTHONDONTWRITEBYTECODE`` (set on some development machines) is removed for them;
+the warm-up round writes the cache. (Without it, an editable checkout compiles railvbi's modules at
+every start: about 0.05-0.1 s more for a run here.)
+
 Targets: ``--version`` <= 0.1 s and the Yang-Yau run <= 0.5 s in total wall time. The script prints
 medians and min, and the ratios to ``bare``.
 
@@ -29,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -56,10 +63,15 @@ def commands(out: Path) -> dict[str, list[str]]:
     }
 
 
-def timed(cmd: list[str]) -> float:
+def child_env() -> dict[str, str]:
+    """The environment of a measured command: this one without ``PYTHONDONTWRITEBYTECODE``."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
+def timed(cmd: list[str], env: dict[str, str] | None = None) -> float:
     """Wall time [s] of one run of ``cmd`` (raises on a non-zero exit)."""
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120, env=env)
     return time.perf_counter() - t0
 
 
@@ -78,6 +90,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "yy"
         cmds = commands(out)
+        envs = {n: child_env() for n in cmds}
         names = list(cmds)
         times: dict[str, list[float]] = {n: [] for n in names}
         loops: list[float] = []
@@ -90,12 +103,12 @@ def main(argv=None) -> int:
         )
         print(flush=True)
         try:
-            for name in names:  # warm the file cache
-                timed(cmds[name])
+            for name in names:  # warm the file cache and write the bytecode cache
+                timed(cmds[name], envs[name])
             for rep in range(args.repeats):
                 order = names[rep % len(names) :] + names[: rep % len(names)]
                 for name in order:
-                    times[name].append(timed(cmds[name]))
+                    times[name].append(timed(cmds[name], envs[name]))
                     if name == "yang-yau":
                         loops.append(json.loads((out / "summary.json").read_text())["wall_time_s"])
         except (subprocess.CalledProcessError, subprocess.TimeoutExpired) as exc:

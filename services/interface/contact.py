@@ -34,7 +34,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.special as sps
 
 from railvbi.errors import RunError
 
@@ -77,6 +76,7 @@ def hertz_constant(
     A, B = sorted((0.5 / wheel_radius, 0.5 / rail_head_radius))
     if B / A - 1.0 < 1e-12:  # circular contact
         return 4.0 / 3.0 * Es * np.sqrt(0.5 / A)
+    import scipy.special as sps  # here: scipy.special costs start-up time
 
     def ratio(m: float) -> float:  # B/A as a function of m = e^2
         K, Ee = sps.ellipk(m), sps.ellipe(m)

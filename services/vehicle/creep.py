@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ellipe, ellipk
 
 # Steel wheel and rail (both bodies), the rail head's transverse radius, and Kalker's table column
 YOUNG_MODULUS = 2.1e11  # E [Pa]
@@ -75,6 +74,7 @@ def hertz_ellipse(load: float, A: float, B: float) -> tuple[float, float]:
     if Bm / Am < 1 + 1e-9:
         a = (3 * load / (8 * e_star * Am)) ** (1 / 3)
         return a, a
+    from scipy.special import ellipe, ellipk  # here: scipy.special costs start-up time
 
     def ratio(m: float) -> float:  # m = e^2
         K, E = ellipk(m), ellipe(m)
