@@ -276,10 +276,12 @@ class BridgeSolver:
             np.add.at(V, (np.repeat(np.arange(n_on), k), pos.ravel()), vals.ravel())
             return (V @ G) @ V.T
         if n_on * k <= self.GATHER_MAX:  # few contact DOFs: gather G at them, every step
-            f, w = pos.ravel(), vals.ravel()
-            Gs = G[f[:, None], f]  # (n_on k, n_on k)
-            T = (Gs * w).reshape(n_on * k, n_on, k).sum(axis=2) * w[:, None]
-            return T.reshape(n_on, k, n_on).sum(axis=1)
+            f = pos.ravel()
+            Gs = G.take(f[:, None] * n_t + f)  # G[f][:, f], (n_on k, n_on k)
+            V = np.zeros((n_on, n_on * k))  # block-diagonal rows: contact a on its own k columns
+            i = np.arange(n_on)
+            V.reshape(n_on, n_on, k)[i, i] = vals
+            return (V @ Gs) @ V.T
         return self._flexibility_grouped(pos, vals)
 
     def _flexibility_grouped(self, pos: np.ndarray, vals: np.ndarray) -> np.ndarray:

@@ -212,9 +212,15 @@ class LinearIntegrator:
         g, dt, n = self.params.gamma, self.params.dt, self.n
         u, v, a = s[..., :n], s[..., n : 2 * n], s[..., 2 * n :]
         out = np.empty_like(s)
-        a_next = out[..., 2 * n :]
-        np.subtract(self._a0 * du - self._a2 * v, self._a3 * a, out=a_next)
-        np.add(v, dt * ((1 - g) * a + g * a_next), out=out[..., n : 2 * n])
+        a_next, v_next = out[..., 2 * n :], out[..., n : 2 * n]
+        # in place, operation by operation the same as ``update`` (so the same bits), fewer temporaries
+        np.multiply(self._a0, du, out=a_next)
+        a_next -= self._a2 * v
+        a_next -= self._a3 * a
+        np.multiply(1 - g, a, out=v_next)
+        v_next += g * a_next
+        v_next *= dt
+        v_next += v
         np.add(u, du, out=out[..., :n])
         return out
 

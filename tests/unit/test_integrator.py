@@ -74,3 +74,28 @@ def test_effective_stiffness_is_factorized_once():
     for _ in range(10):
         s = integ.update(s, integ.solve(integ.increment_rhs(s, np.ones(2), np.ones(2))))
     assert integ.n_factorizations == 1
+
+
+@pytest.mark.parametrize("rho_inf", [None, 0.8])
+def test_update_stacked_gives_the_bits_of_update(rho_inf):
+    """The in-place stacked update (one row per subsystem) equals ``update`` bit for bit, for the
+    Newmark and the generalized-alpha coefficients."""
+    from railvbi.integrator import IntegratorParams, LinearIntegrator, State
+
+    params = (
+        IntegratorParams.newmark(1e-3)
+        if rho_inf is None
+        else IntegratorParams.generalized_alpha(1e-3, rho_inf)
+    )
+    rng = np.random.default_rng(7)
+    n = 12
+    K = np.diag(rng.random(n) + 1.0)
+    integ = LinearIntegrator(np.eye(n), 0.02 * K, K, params)
+    s = rng.standard_normal((5, 3 * n)) * 10.0 ** rng.integers(-8, 3, (5, 3 * n))
+    du = rng.standard_normal((5, n)) * 1e-4
+    out = integ.update_stacked(s, du)
+    one = integ.update_stacked(s[2], du[2])
+    for i in range(5):
+        ref = integ.update(State(s[i, :n], s[i, n : 2 * n], s[i, 2 * n :]), du[i])
+        assert np.array_equal(out[i], np.concatenate([ref.u, ref.v, ref.a])), f"row {i}"
+    assert np.array_equal(one, out[2])
