@@ -612,8 +612,10 @@ def test_fault_across_containers_stops_everyone_naming_the_lost_participant(imag
     s = json.loads(summary.stdout)
     log = read_run(mcap)
     done = steps_complete(log, N_VEHICLES + 1)
-    # every complete step up to the fault (a killed interface may lose the step in flight)
-    lag = 2 if fault == "kill-interface" else 1
+    # every complete step up to the fault. A killed interface may lose the step being written
+    # and the one being gathered, and the participants may already be one step further: the
+    # interface publishes a step's Solution before it hands that step to the recorder.
+    lag = 3 if fault == "kill-interface" else 1
     assert done >= min(steps) - lag >= 100, (done, steps)
     if fault == "kill-interface":
         assert s["end"]["kind"] == "none" and s["recovered"]
