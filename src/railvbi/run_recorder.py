@@ -29,8 +29,8 @@ class RunRecorder:
     only appends the bytes to the current step's batch (with the wall clock of the call as the
     publish time). ``flush`` (once per step) queues the batch, which the writer writes and ends
     with a chunk boundary, and waits until the previous batch is on disk, so at most two steps
-    are lost when the process is killed: the batch being written and the step being gathered. ``record`` and ``flush``
-    are called from one thread (the interface's).
+    are lost when the process is killed: the batch being written and the step being gathered.
+    ``record`` and ``flush`` are called from one thread (the interface's).
     """
 
     _STOP = object()
