@@ -29,7 +29,9 @@ from railvbi.zenoh_transport import TransportError, ZenohTransport, make_config
 
 ROOT = Path(__file__).resolve().parents[2]
 TRAIN = str(ROOT / "scenarios" / "ice3-train-two-span-psd.toml")
-OVER = ["run.duration=0.3"]
+# long enough that an attacker reading every message of the run (its subscription's backlog grows
+# with the run's speed) reaches the "mid" trigger step while the run still listens
+OVER = ["run.duration=0.8"]
 N_VEHICLES = 4
 QUICK_CONNECT = {"connect/timeout_ms": {"router": -1, "peer": -1, "client": 3000}}
 
