@@ -417,23 +417,36 @@ class Attacker:
                 ev = self.q.get(timeout=0.02)
             except queue.Empty:
                 continue
-            try:
-                schema = schema_name_for_key(ev.key)
-                msg = decode(schema, ev.payload)
-            except Exception:  # our own garbage, or another kind of key
-                continue
-            if msg.run_id != self.run_id or msg.sender == "attacker00000001":
-                continue
-            if isinstance(msg, Join) and msg.instance_id not in self.ctx.instances:
-                self.ctx.instances.append(msg.instance_id)
+            msg = self._observe(ev)
             if isinstance(msg, Start):
                 started = True
-            if isinstance(msg, Solution | VehicleData | BridgeData | Start):
-                self.ctx.seen[schema] = msg
-            if isinstance(msg, Solution) and msg.sender == "interface":
-                self.ctx.step = max(self.ctx.step, msg.step)
-                if msg.step == self.trigger and mid:
-                    time.sleep(0.001)
-                    for inj in mid:
-                        self._send(inj)
-                    mid = []
+            due = isinstance(msg, Solution) and msg.sender == "interface" and msg.step >= self.trigger
+            if due and mid:
+                # the queue may hold a backlog of the run's messages: catch up to the latest
+                # Solution, so that the injections carry the step in progress (not a stale one)
+                while True:
+                    try:
+                        self._observe(self.q.get_nowait())
+                    except queue.Empty:
+                        break
+                time.sleep(0.001)
+                for inj in mid:
+                    self._send(inj)
+                mid = []
+
+    def _observe(self, ev):
+        """Decode one event of the run and update the context; None if it is not ours."""
+        try:
+            schema = schema_name_for_key(ev.key)
+            msg = decode(schema, ev.payload)
+        except Exception:  # our own garbage, or another kind of key
+            return None
+        if msg.run_id != self.run_id or msg.sender == "attacker00000001":
+            return None
+        if isinstance(msg, Join) and msg.instance_id not in self.ctx.instances:
+            self.ctx.instances.append(msg.instance_id)
+        if isinstance(msg, Solution | VehicleData | BridgeData | Start):
+            self.ctx.seen[schema] = msg
+        if isinstance(msg, Solution) and msg.sender == "interface":
+            self.ctx.step = max(self.ctx.step, msg.step)
+        return msg
