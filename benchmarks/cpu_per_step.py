@@ -1,0 +1,410 @@
+"""CPU per step per process of a distributed run (and of the floor), from /proc.
+
+What it measures
+----------------
+The case of ``bench_scaling.py`` (N ICE3 coaches over the two-span beam, default N = 8) run as
+``PY -m railvbi.cli run S.toml --transport zenoh`` (the interface, the bridge and N vehicle
+processes on loopback) and as the raw lock-step floor (``benchmarks/floor.py``), each twice: with
+``--steps`` steps and with ``--short`` steps. A sampler thread reads ``/proc/<pid>/task/*/stat``
+(user + system time of every thread) of every descendant process every ``--interval`` s and keeps
+the last reading of each. The CPU per step of a process is
+
+    (CPU of the long run - CPU of the short run) / (steps - short)
+
+so that start-up (imports, joining, factorizations) and shutdown cancel out. The table gives,
+per role, the total CPU per step [µs], that of the main thread and of the other threads (grouped
+by thread name; Python threads inherit the name of the process, Zenoh's tokio threads have their
+own) and the voluntary context switches per step. Per-vehicle figures are the mean over the N
+vehicle processes.
+
+``--python PY`` (repeatable) measures the zenoh run of other checkouts too (their venvs), e.g.
+the commit before a change; the series are interleaved, ``--repeats`` times.
+
+The kernel counts CPU time in clock ticks (10 ms here): with 3000 - 500 steps a figure of
+300 µs per step rests on about 75 ticks, so differences below about 5 % are noise. The last
+reading before a process exits can miss up to ``--interval`` s of its shutdown; that error is the
+same in both runs on average.
+
+Usage::
+
+    python benchmarks/cpu_per_step.py                                  # N = 8, this checkout + floor
+    python benchmarks/cpu_per_step.py --python /work/venvs/old/bin/python --repeats 2
+    python benchmarks/cpu_per_step.py --vehicles 4 --steps 2000 --short 400 --json cpu.json
+
+Exit status 0, 1 if a run failed, 2 on bad usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import uuid
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_scaling import write_scenario  # noqa: E402 - the benchmark folder is not a package
+from floor import run_local  # noqa: E402
+
+TICK = os.sysconf("SC_CLK_TCK")
+
+# The hook (a sitecustomize.py in a temporary folder on the children's PYTHONPATH): when the
+# interface's module is imported, its gather is wrapped so that the end of the gather of step 1
+# (the clock of the time loop starts) and of step n_steps + 1 (it stops) each write a snapshot of
+# every thread of every process of the run (found by the run id in their command lines).
+HOOK = r"""
+import importlib.abc, importlib.machinery, json, os, sys
+
+_OUT = os.environ.get("RAILVBI_CPU_SNAPSHOTS")
+
+
+def _snapshot(run_id, label):
+    procs = {}
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read().decode(errors="replace").split("\0")
+            if run_id not in cmd:
+                continue
+            threads = {}
+            for tid in os.listdir(f"/proc/{pid}/task"):
+                with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                    text = f.read()
+                with open(f"/proc/{pid}/task/{tid}/status") as f:
+                    vcsw = [int(x.split()[1]) for x in f if x.startswith("voluntary_ctxt")][0]
+                fields = text[text.rindex(")") + 2 :].split()
+                name = "main" if tid == pid else text[text.index("(") + 1 : text.rindex(")")]
+                threads[tid] = [name, int(fields[11]) + int(fields[12]), vcsw]
+            procs[pid] = {"cmdline": cmd, "threads": threads}
+        except (OSError, IndexError):
+            continue
+    with open(_OUT, "a") as f:
+        f.write(json.dumps({"label": label, "procs": procs}) + "\n")
+
+
+def _patch(module):
+    cls = module.InterfaceNode
+    gather = cls._gather
+
+    def _gather(self, q, step, *args, **kwargs):
+        got = gather(self, q, step, *args, **kwargs)
+        if step == 1:
+            _snapshot(self.run_id, "start")
+        elif step == self.n_steps + 1:
+            _snapshot(self.run_id, "end")
+        return got
+
+    cls._gather = _gather
+
+
+class _Finder(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name != "railvbi.interface.node":
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is None:
+            return None
+        run = spec.loader.exec_module
+
+        def exec_module(module):
+            run(module)
+            _patch(module)
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
+if _OUT:
+    sys.meta_path.insert(0, _Finder())
+"""
+
+
+def _read(path: str) -> str | None:
+    try:
+        with open(path) as f:
+            return f.read()
+    except OSError:
+        return None
+
+
+def _stat_fields(text: str) -> list[str]:
+    """The fields of a /proc stat line after the command name (which may hold spaces)."""
+    return text[text.rindex(")") + 2 :].split()
+
+
+def _role(cmdline: list[str]) -> str | None:
+    """interface, bridge or vehicle for a railvbi service or floor process, else None."""
+    for i, arg in enumerate(cmdline):
+        if (
+            arg == "service"
+            and i + 1 < len(cmdline)
+            and cmdline[i + 1] in ("interface", "bridge", "vehicle")
+        ):
+            return cmdline[i + 1]
+        if arg.endswith("floor.py") and i + 1 < len(cmdline):
+            return {"coordinator": "interface"}.get(cmdline[i + 1], cmdline[i + 1])
+    return None
+
+
+class Sampler:
+    """Keeps the last CPU reading of every thread of every descendant service process."""
+
+    def __init__(self, interval: float):
+        self.interval = interval
+        self.procs: dict[int, dict] = {}  # pid -> {"role", "threads": {tid: (name, ticks, vcsw)}}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def __enter__(self) -> Sampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _descendants(self) -> list[int]:
+        parent: dict[int, int] = {}
+        for entry in os.listdir("/proc"):
+            if entry.isdigit():
+                text = _read(f"/proc/{entry}/stat")
+                if text:
+                    parent[int(entry)] = int(_stat_fields(text)[1])
+        me, out, frontier = os.getpid(), [], {os.getpid()}
+        while frontier:
+            frontier = {p for p, pp in parent.items() if pp in frontier and p != me}
+            out += frontier
+        return out
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.interval):
+            for pid in self._descendants():
+                info = self.procs.get(pid)
+                if info is None:
+                    cmd = _read(f"/proc/{pid}/cmdline")
+                    role = _role(cmd.split("\0")) if cmd else None
+                    if role is None:
+                        continue
+                    info = self.procs[pid] = {"role": role, "threads": {}}
+                try:
+                    tids = os.listdir(f"/proc/{pid}/task")
+                except OSError:
+                    continue
+                for tid in tids:
+                    text = _read(f"/proc/{pid}/task/{tid}/stat")
+                    status = _read(f"/proc/{pid}/task/{tid}/status")
+                    if not text or not status:
+                        continue
+                    name = text[text.index("(") + 1 : text.rindex(")")]
+                    f = _stat_fields(text)
+                    vcsw = 0
+                    for line in status.splitlines():
+                        if line.startswith("voluntary_ctxt_switches"):
+                            vcsw = int(line.split()[1])
+                    main = int(tid) == pid
+                    info["threads"][int(tid)] = ("main" if main else name, int(f[11]) + int(f[12]), vcsw)
+
+    def totals(self) -> dict:
+        """role -> {"n": processes, "total": ticks, "main": ticks, "<thread name>": ticks,
+        "vcsw": voluntary context switches}, summed over the processes of the role."""
+        out: dict = defaultdict(lambda: defaultdict(float))
+        for info in self.procs.values():
+            r = out[info["role"]]
+            r["n"] += 1
+            for name, ticks, vcsw in info["threads"].values():
+                r["total"] += ticks
+                r[name] += ticks
+                r["vcsw"] += vcsw
+        return {k: dict(v) for k, v in out.items()}
+
+
+def measure_zenoh(python: str, scenario: Path, workdir: Path) -> dict:
+    """One zenoh run with the hook: {"totals": role -> figures over the time loop, ...}."""
+    run_id = f"cpu-{uuid.uuid4().hex[:8]}"
+    out = workdir / run_id
+    hook_dir = workdir / "hook"
+    hook_dir.mkdir(exist_ok=True)
+    (hook_dir / "sitecustomize.py").write_text(HOOK)
+    snapshots = workdir / f"{run_id}.jsonl"
+    cmd = [python, "-m", "railvbi.cli", "run", str(scenario), "--transport", "zenoh"]
+    cmd += ["--out", str(out), "--run-id", run_id]
+    env = dict(os.environ)
+    env.pop("ZENOH_RUNTIME", None)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(hook_dir), env.get("PYTHONPATH")]))
+    env["RAILVBI_CPU_SNAPSHOTS"] = str(snapshots)
+    log_path = workdir / f"{run_id}.log"
+    with log_path.open("w") as log:
+        code = subprocess.run(
+            cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env, timeout=600
+        ).returncode
+    if code != 0:
+        raise RuntimeError(f"zenoh run failed ({code}): {log_path.read_text()[-2000:]}")
+    snaps = {}
+    for line in snapshots.read_text().splitlines():
+        snap = json.loads(line)
+        snaps[snap["label"]] = snap["procs"]
+    if set(snaps) != {"start", "end"}:
+        raise RuntimeError(f"zenoh run: snapshots {sorted(snaps)}, expected start and end")
+    summary = json.loads((out / "summary.json").read_text())
+    totals: dict = defaultdict(lambda: defaultdict(float))
+    for pid, proc in snaps["end"].items():
+        role = _role(proc["cmdline"])
+        before = snaps["start"].get(pid)
+        if role is None or before is None:
+            continue
+        r = totals[role]
+        r["n"] += 1
+        for tid, (name, ticks, vcsw) in proc["threads"].items():
+            t0 = before["threads"].get(tid, [name, 0, 0])
+            r["total"] += ticks - t0[1]
+            r[name] += ticks - t0[1]
+            r["vcsw"] += vcsw - t0[2]
+    return {
+        "totals": {k: dict(v) for k, v in totals.items()},
+        "wall_time_s": summary["wall_time_s"],
+        "steps": summary["steps"],
+    }
+
+
+def measure_floor(scenario: Path, steps: int, workdir: Path, interval: float) -> dict:
+    env = dict(os.environ)
+    env.pop("ZENOH_RUNTIME", None)
+    with Sampler(interval) as s:
+        res = run_local(scenario, steps, env, workdir / f"floor-{uuid.uuid4().hex[:6]}.log")
+    return {"totals": s.totals(), "wall_time_s": res["wall_time_s"], "steps": steps}
+
+
+def per_step(long: dict, short: dict, steps: int) -> dict:
+    """role -> {figure: µs (or count) per step, per process of the role}."""
+    out = {}
+    for role, lt in long["totals"].items():
+        st = short["totals"].get(role, {})
+        n = lt["n"]
+        row = {}
+        for name, value in lt.items():
+            if name == "n":
+                continue
+            diff = (value - st.get(name, 0.0)) / steps / n
+            row[name] = diff if name == "vcsw" else diff / TICK * 1e6
+        out[role] = row
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--vehicles", type=int, default=8, help="N (default 8)")
+    p.add_argument("--steps", type=int, default=3000, help="steps of the long run (default 3000)")
+    p.add_argument("--short", type=int, default=500, help="steps of the short run (default 500)")
+    p.add_argument(
+        "--python",
+        action="append",
+        default=[],
+        metavar="PY",
+        help="another checkout's interpreter (repeatable)",
+    )
+    p.add_argument("--repeats", type=int, default=1, help="interleaved repeats (default 1)")
+    p.add_argument("--no-floor", action="store_true", help="skip the floor")
+    p.add_argument("--interval", type=float, default=0.05, help="[s] sampling interval (default 0.05)")
+    p.add_argument("--json", help="write every figure here")
+    a = p.parse_args(argv)
+    if a.vehicles < 1 or a.short < 1 or a.steps <= a.short or a.repeats < 1:
+        p.error("--vehicles >= 1, --repeats >= 1 and --steps > --short >= 1")
+    pythons = [sys.executable, *a.python]
+    labels = ["this"] + [f"py{i + 1}" for i in range(len(a.python))]
+    series = list(zip(labels, pythons, strict=True)) + ([] if a.no_floor else [("floor", None)])
+    results: dict = {label: [] for label, _ in series}
+    print(
+        f"N = {a.vehicles}, {a.steps} - {a.short} steps, load avg {os.getloadavg()[0]:.1f}", flush=True
+    )
+    try:
+        with tempfile.TemporaryDirectory(prefix="cpu-per-step-") as tmp:
+            work = Path(tmp)
+            sc = {}
+            for steps in (a.steps, a.short):
+                d = work / f"s{steps}"
+                d.mkdir()
+                sc[steps] = write_scenario(d, a.vehicles, steps)
+            for r in range(a.repeats):
+                order = series[r % len(series) :] + series[: r % len(series)]
+                for label, py in order:
+                    runs = {}
+                    if py is None:
+                        for steps in (a.steps, a.short):
+                            runs[steps] = measure_floor(sc[steps], steps, work, a.interval)
+                        figs = per_step(runs[a.steps], runs[a.short], a.steps - a.short)
+                    else:
+                        runs[a.steps] = measure_zenoh(py, sc[a.steps], work)
+                        figs = per_step(runs[a.steps], {"totals": {}}, a.steps)
+                    figs["_steps_per_s"] = a.steps / runs[a.steps]["wall_time_s"]
+                    results[label].append(figs)
+                    print(f"  {label} repeat {r + 1}: {figs['_steps_per_s']:.0f} steps/s", flush=True)
+    except (RuntimeError, subprocess.TimeoutExpired) as exc:
+        print(f"cpu_per_step: {exc}", file=sys.stderr)
+        return 1
+    print_table(results, a.vehicles)
+    print(f"load avg at the end {os.getloadavg()[0]:.1f}")
+    if a.json:
+        Path(a.json).write_text(
+            json.dumps({"python": dict(zip(labels, pythons, strict=True)), "results": results}, indent=1)
+        )
+    return 0
+
+
+def print_table(results: dict, n: int) -> None:
+    """Medians over the repeats: µs of CPU per step per process (vehicle: one process)."""
+    print("\nCPU per step per process [µs] (medians; vcsw = voluntary context switches per step)")
+    labels = list(results)
+    rows: list[tuple[str, str, str]] = []  # (label, role, figure)
+    for role in ("interface", "bridge", "vehicle"):
+        names: list[str] = []
+        for label in labels:
+            for rep in results[label]:
+                for name in rep.get(role, {}):
+                    if name not in names:
+                        names.append(name)
+        order = (
+            ["total", "main"] + sorted(x for x in names if x not in ("total", "main", "vcsw")) + ["vcsw"]
+        )
+        rows += [(role, name, "") for name in order if name in names]
+    print(f"| {'process':<10} | {'figure':<16} | " + " | ".join(f"{x:>8}" for x in labels) + " |")
+    print("|---|---|" + "---:|" * len(labels))
+
+    def med(label, role, name):
+        vals = [rep[role][name] for rep in results[label] if name in rep.get(role, {})]
+        return statistics.median(vals) if vals else None
+
+    for role, name, _ in rows:
+        cells = []
+        for label in labels:
+            v = med(label, role, name)
+            cells.append(f"{'':>8}" if v is None else f"{v:8.1f}" if name == "vcsw" else f"{v:8.0f}")
+        print(f"| {role:<10} | {name:<16} | " + " | ".join(cells) + " |")
+    cells = []
+    for label in labels:
+        tot = [
+            sum(
+                rep[r]["total"] * (n if r == "vehicle" else 1)
+                for r in ("interface", "bridge", "vehicle")
+                if r in rep
+            )
+            for rep in results[label]
+        ]
+        cells.append(f"{statistics.median(tot):8.0f}")
+    print(f"| {'all':<10} | {'total':<16} | " + " | ".join(cells) + " |")
+    cells = [
+        f"{statistics.median(rep['_steps_per_s'] for rep in results[label]):8.0f}" for label in labels
+    ]
+    print(f"| {'run':<10} | {'steps/s':<16} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
