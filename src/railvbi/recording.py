@@ -35,8 +35,8 @@ Time fields of a message
 Write strategy
 --------------
 The file is written *chunked and indexed from the start*, and :meth:`Recorder.flush` (called
-once per step) closes the current chunk: it writes the chunk record and its message indexes
-and flushes the file to the operating system. So
+once per step) closes the current chunk: it writes the chunk record and flushes the file to the
+operating system. So
 
 - a SIGKILL loses at most what was written since the last ``flush()`` (the current step): the
   kernel keeps what was flushed, and everything before the last flush consists of complete
@@ -51,6 +51,12 @@ for long runs). The measured costs of both are in benchmarks/README.md ("bench_r
 the write strategy"). The price of a chunk per step is a larger summary (a
 chunk index per step: about 250 bytes with 18 channels) and per-chunk compression of one step
 only; :func:`recover` rewrites any file into 1 MiB zstd chunks if that matters.
+
+No message index records are written (the summary's chunk indexes, the statistics and the
+attachment and metadata indexes are): with a chunk per step they would add one record per
+channel and step, about a quarter of the writer's time per step (issue 11, target 6), for a
+seek within a chunk of one step. MCAP makes them optional; readers (``make_reader``, Foxglove)
+then scan a chunk to find its messages.
 
 ``flush()`` hands the data to the kernel, which is enough for a killed process. Pass
 ``fsync=True`` to also survive a power loss (an ``os.fsync`` per flush).
@@ -113,7 +119,7 @@ from mcap.records import (  # noqa: TID251
     Schema,
 )
 from mcap.stream_reader import StreamReader  # noqa: TID251
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer  # noqa: TID251
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer  # noqa: TID251
 
 from railvbi import __version__
 
@@ -151,6 +157,9 @@ _MEDIA_TYPES = {
 
 class RecorderClosedError(RuntimeError):
     """Raised by :meth:`Recorder.write`, ``register`` and ``flush`` after ``close()``."""
+
+
+_INDEXES = IndexType.ALL & ~IndexType.MESSAGE  # module docstring: "Write strategy"
 
 
 def _check_str_dict(what: str, d: dict) -> dict[str, str]:
@@ -239,7 +248,10 @@ class Recorder:
         self._file: IO[bytes] = open(self.path, "wb")  # closed in close()
         try:
             self._writer = Writer(
-                self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
+                self._file,
+                chunk_size=chunk_size,
+                compression=_COMPRESSION[compression],
+                index_types=_INDEXES,
             )
             self._writer.start(profile="", library=_LIBRARY)
             self._writer.add_metadata(METADATA_NAME, metadata)
