@@ -156,6 +156,11 @@ class InterfaceNode:
         self._unrecorded: Counter[str] = Counter()
         self._last_drop: dict[str, str] = {}  # participant -> last drop on its key (for timeouts)
         self._lengths_cache: dict[tuple[int, int], dict] = {}  # see _lengths
+        self._row_plan = [  # per vehicle of the train: its participant (None: a moving force), slice
+            (f"vehicle{k}" if v.model.is_constrained else None, self.slices[k])
+            for k, v in enumerate(self.train.vehicles)
+        ]
+        self._n_comp = len(scenario.monitor_components)
         self.interrupted = False  # set by a signal handler; acted on between waits
 
     POLL = 0.25  # [s] longest wait before looking at ``interrupted``
@@ -299,7 +304,7 @@ class InterfaceNode:
         setup_s = time.perf_counter() - t_setup
         t0 = time.perf_counter()
         self.log(f"all {len(self.names)} participants joined; stepping {self.n_steps} steps")
-        data[0] = self._row(0, init, lam)
+        self._row(0, init, lam, data[0])
         guard = StateGuard(sc, cols, lam)
         self._guard(guard, 0, data[0])
         checked = 1  # the first row the guard has not seen
@@ -323,7 +328,7 @@ class InterfaceNode:
                     )
             except np.linalg.LinAlgError as exc:
                 if step > 1:  # a blow-up the guard has not seen yet is the better report
-                    data[step - 1] = self._row(step - 1, got, lam_before)
+                    self._row(step - 1, got, lam_before, data[step - 1])
                     self._guard_rows(guard, checked, data[checked:step])
                 raise self._abort(f"step {step}: {exc}; likely cause: {likely_cause(sc)}") from None
             except ContactError as exc:
@@ -342,7 +347,7 @@ class InterfaceNode:
             # previous step (its state came with this step's data), the state guard in blocks
             # as in the in-process run, the recording of the step
             if step > 1:
-                data[step - 1] = self._row(step - 1, got, lam_before)
+                self._row(step - 1, got, lam_before, data[step - 1])
                 if step - checked >= StateGuard.BLOCK:
                     self._guard_rows(guard, checked, data[checked:step])
                     checked = step
@@ -352,7 +357,7 @@ class InterfaceNode:
                 self.recorder.flush()
             self.step = step + 1
             got = self._gather(q, step + 1)  # the state at `step` (and d for the next step)
-        data[self.n_steps] = self._row(self.n_steps, got, lam)
+        self._row(self.n_steps, got, lam, data[self.n_steps])
         self._guard_rows(guard, checked, data[checked : self.n_steps + 1])
         if self.progress is not None:
             self.progress(self.n_steps, self.n_steps)
@@ -401,21 +406,16 @@ class InterfaceNode:
         except StateDiverged as exc:
             raise self._abort(str(exc)) from None
 
-    def _row(self, step: int, got: dict, lam: np.ndarray) -> np.ndarray:
+    def _row(self, step: int, got: dict, lam: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The histories row of ``step`` into ``out`` (a row of the histories array)."""
         b = got["bridge"]
-        per_vehicle: list = []
-        for k, s in enumerate(self.slices):
-            if not self.train.vehicles[k].model.is_constrained:
-                per_vehicle.append(None)
-            else:
-                v = got[f"vehicle{k}"]
-                per_vehicle.append((v.u, v.a, lam[s]))
+        per_vehicle = [
+            None if name is None else (got[name].u, got[name].a, lam[s]) for name, s in self._row_plan
+        ]
         uz, az = b.uz, b.az
         if self.lateral:  # the block layout of the in-process monitors: z, then y
             uz, az = np.concatenate([uz, b.uy]), np.concatenate([az, b.ay])
-        return assemble_row(
-            step * self.dt, uz, az, self.train, per_vehicle, len(self.scenario.monitor_components)
-        )
+        return assemble_row(step * self.dt, uz, az, self.train, per_vehicle, self._n_comp, out)
 
     # -- gathering -------------------------------------------------------------------------------
     def _wait(self, q: queue.SimpleQueue, deadline: float, what, resend=None):

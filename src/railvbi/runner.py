@@ -84,24 +84,53 @@ def history_row(sim: Simulation, step: int) -> np.ndarray:
     )
 
 
-def assemble_row(t: float, uz, az, train: Train, per_vehicle, n_comp: int = 1) -> np.ndarray:
+def assemble_row(
+    t: float, uz, az, train: Train, per_vehicle, n_comp: int = 1, out: np.ndarray | None = None
+) -> np.ndarray:
     """A histories row from the bridge monitors and, per vehicle, (u, a, contact forces) or None
     for a moving force (whose contact forces are its loads).
 
     ``uz``, ``az``: the monitor displacements and accelerations as the bridge gives them, one
     block of all monitors per component (``n_comp`` blocks: z, then y on 3D bridges).
+    ``out``: the row to write into (e.g. a row of the histories array), else a new one. The
+    values are copied into their columns (no arithmetic), so either way the same bits.
     """
-    parts = [np.array([t]), _monitor_block(uz, az, n_comp)]
+    uz, az = np.asarray(uz, dtype=float), np.asarray(az, dtype=float)
+    m = uz.size
+    if out is None:
+        width = 1 + 2 * m
+        for tv, pv in zip(train.vehicles, per_vehicle, strict=True):
+            if pv is None:
+                width += len(tv.model.loads)
+            else:
+                width += 2 * len(pv[0]) + len(pv[2])
+                if tv.model.kind == "car3d":
+                    width += 4 * len(WHEEL_COLUMNS)
+        out = np.empty(width)
+    out[0] = t
+    p = 1 + 2 * m
+    block = out[1:p].reshape(m // n_comp if n_comp else 0, n_comp, 2)  # per monitor, component, (u, a)
+    block[:, :, 0] = uz.reshape(n_comp, -1).T
+    block[:, :, 1] = az.reshape(n_comp, -1).T
     for tv, pv in zip(train.vehicles, per_vehicle, strict=True):
         if pv is None:
-            parts.append(tv.model.loads)
+            loads = tv.model.loads
+            out[p : p + len(loads)] = loads
+            p += len(loads)
         else:
             u, a, lam = pv
-            parts.append(np.column_stack([u, a]).ravel())
-            parts.append(lam)
+            n = len(u)
+            out[p : p + 2 * n : 2] = u
+            out[p + 1 : p + 2 * n : 2] = a
+            p += 2 * n
+            out[p : p + len(lam)] = lam
+            p += len(lam)
             if tv.model.kind == "car3d":  # filled in after the run: fill_wheel_columns
-                parts.append(np.zeros(4 * len(WHEEL_COLUMNS)))
-    return np.concatenate(parts)
+                out[p : p + 4 * len(WHEEL_COLUMNS)] = 0.0
+                p += 4 * len(WHEEL_COLUMNS)
+    if p != out.size:
+        raise ValueError(f"a histories row of {out.size} values for {p} columns")
+    return out
 
 
 class HistoryRecorder:
@@ -179,13 +208,6 @@ class HistoryRecorder:
 def tv_dof(sim: Simulation, k: int) -> int:
     """DOFs of vehicle k of the simulation's train."""
     return sim.train.vehicles[k].model.n_dof
-
-
-def _monitor_block(uz, az, n_comp: int) -> np.ndarray:
-    """Monitor values in column order: per monitor, per component, (u, a)."""
-    u = np.asarray(uz).reshape(n_comp, -1)
-    a = np.asarray(az).reshape(n_comp, -1)
-    return np.stack([u, a], axis=-1).transpose(1, 0, 2).ravel()
 
 
 def fill_wheel_columns(columns, data: np.ndarray, train: Train) -> np.ndarray:
