@@ -394,6 +394,27 @@ class Recorder:
         KeyError
             If the topic was not registered.
         """
+        try:
+            with self._lock:
+                self._check(f"write to {topic!r}")
+                self._add(topic, payload, log_time_ns, publish_time_ns)
+        finally:
+            self._after_call()
+
+    def write_step(self, messages) -> None:
+        """``write`` every ``(topic, payload, log_time_ns, publish_time_ns)`` of ``messages`` in
+        order, then ``flush``: one step in one call (one lock, one chunk)."""
+        try:
+            with self._lock:
+                self._check("write a step")
+                for topic, payload, log_time_ns, publish_time_ns in messages:
+                    self._add(topic, payload, log_time_ns, publish_time_ns)
+                self._flush_locked()
+        finally:
+            self._after_call()
+
+    def _add(self, topic: str, payload, log_time_ns: int, publish_time_ns: int | None) -> None:
+        """The body of ``write``, under the lock."""
         # Validate before the mcap writer sees anything: an exception from inside it would leave
         # its state half updated (see _finalize).
         if publish_time_ns is None:
@@ -404,26 +425,21 @@ class Recorder:
             _check_time("log_time_ns", log_time_ns)
         if not (type(publish_time_ns) is int and 0 <= publish_time_ns < _U64):
             _check_time("publish_time_ns", publish_time_ns)
+        entry = self._channels.get(topic)
+        if entry is None:
+            raise KeyError(f"topic {topic!r} is not registered; call register() first")
+        channel_id = entry[0]
+        sequence = self._sequence[channel_id] + 1
         try:
-            with self._lock:
-                self._check(f"write to {topic!r}")
-                entry = self._channels.get(topic)
-                if entry is None:
-                    raise KeyError(f"topic {topic!r} is not registered; call register() first")
-                channel_id = entry[0]
-                sequence = self._sequence[channel_id] + 1
-                try:
-                    self._busy = self._tainted = True
-                    self._writer.add_message(
-                        channel_id, log_time_ns, payload, publish_time_ns, sequence & 0xFFFFFFFF
-                    )
-                    self._tainted = False
-                    self._sequence[channel_id] = sequence
-                    self._count += 1
-                finally:
-                    self._busy = False
+            self._busy = self._tainted = True
+            self._writer.add_message(
+                channel_id, log_time_ns, payload, publish_time_ns, sequence & 0xFFFFFFFF
+            )
+            self._tainted = False
+            self._sequence[channel_id] = sequence
+            self._count += 1
         finally:
-            self._after_call()
+            self._busy = False
 
     def flush(self) -> None:
         """Close the current chunk and hand everything written so far to the OS.
@@ -434,15 +450,18 @@ class Recorder:
         try:
             with self._lock:
                 self._check("flush")
-                try:
-                    self._busy = self._tainted = True
-                    self._writer.flush()
-                    self._tainted = False
-                    self._sync()
-                finally:
-                    self._busy = False
+                self._flush_locked()
         finally:
             self._after_call()
+
+    def _flush_locked(self) -> None:
+        try:
+            self._busy = self._tainted = True
+            self._writer.flush()
+            self._tainted = False
+            self._sync()
+        finally:
+            self._busy = False
 
     def close(self) -> bool:
         """Finalize the file (summary, indexes, footer) and close it. Idempotent.

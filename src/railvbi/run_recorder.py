@@ -73,23 +73,23 @@ class RunRecorder:
     def flush(self) -> None:
         """End the step: write its messages (in order) and close their chunk."""
         batch, self._batch = self._batch, []
-        self._write(batch)
-        self.recorder.flush()
+        self.recorder.write_step(self._messages(batch))
 
-    def _write(self, batch) -> None:
+    def _messages(self, batch) -> list:
+        """``Recorder.write_step`` arguments of a batch (channels registered on first use)."""
         rec, schemas, dt = self.recorder, self._schemas, self.dt
-        for key, payload, step, wall_ns in batch:
+        for key, _, _, _ in batch:
             if key not in schemas:
                 name = schema_name_for_key(key)
                 rec.register(key, name, schema_for(name))
                 schemas[key] = name
-            rec.write(key, payload, int(round(step * dt * 1e9)), wall_ns)
+        return [(key, payload, int(round(step * dt * 1e9)), wall) for key, payload, step, wall in batch]
 
     def close(self) -> None:
         """Write what is batched, then finalize the file (summary and index)."""
         batch, self._batch = self._batch, []
         try:
             if batch and not self.recorder.closed:
-                self._write(batch)
+                self.recorder.write_step(self._messages(batch))
         finally:
             self.recorder.close()

@@ -497,3 +497,29 @@ def _no_leftover_temp_files(tmp_path):
     """No test leaves a temporary file of recover() behind."""
     yield
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_write_step_is_write_then_flush(tmp_path):
+    """write_step writes its messages in order and ends them with a chunk (one chunk per step,
+    the same messages as write + flush; no message index records); it checks each message as
+    write does and refuses after close."""
+    path = tmp_path / "run.mcap"
+    rec = Recorder(path, metadata={"run_id": "x"}, compression="none")
+    for i, t in enumerate(TOPICS):
+        rec.register(t, *SCHEMAS[i % 2])
+    steps = [[(t, f"{s}-{t}".encode(), s * 1000, 10**18 + s) for t in TOPICS] for s in range(5)]
+    for step in steps:
+        rec.write_step(step)
+    with pytest.raises(KeyError, match="not registered"):
+        rec.write_step([("railvbi/run1/nowhere", b"x", 0, 0)])
+    with pytest.raises(ValueError):
+        rec.write_step([(TOPICS[0], b"x", -1, 0)])
+    assert rec.close() is True
+    with pytest.raises(RecorderClosedError, match="closed; cannot write a step"):
+        rec.write_step(steps[0])
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        assert len(summary.chunk_indexes) == len(steps)
+        assert all(not c.message_index_offsets for c in summary.chunk_indexes)
+    got = [(m.topic, m.payload, m.log_time_ns, m.publish_time_ns) for m in read_run(path).messages]
+    assert got == [m for step in steps for m in step]
