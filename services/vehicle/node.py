@@ -75,7 +75,7 @@ class VehicleNode(Participant):
         return VehicleData(**self._fields(step, d, flexibility, lam))
 
     def _fields(self, step, d, flexibility, lam) -> dict:
-        st = self.solver.state
+        u, a = self.solver.u_and_a()
         return dict(
             run_id=self.run_id,
             step=step,
@@ -84,7 +84,7 @@ class VehicleNode(Participant):
             slot=self.slot,
             d=d,
             flexibility=flexibility,
-            u=self.solver.u,
-            a=st.a,
+            u=u,
+            a=a,
             lam=lam,
         )

@@ -229,6 +229,11 @@ class VehicleSolver:
         """Total displacements u = u_s + du [m, rad]."""
         return self._group.u[0]
 
+    def u_and_a(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(u, state.a)`` in one call (what a distributed vehicle sends every step)."""
+        n, s = self.model.n_dof, self._group.S[0]
+        return self.u_static + s[:n], s[2 * n :]
+
     def increment_rhs(self, step: int) -> np.ndarray:
         """R of ``Khat du = R + W lam`` in deviation coordinates (the load -W lam_s is constant)."""
         return self._group.increment_rhs(0, step)

@@ -876,12 +876,26 @@ def unpack_flexibility(contacts: np.ndarray, upper: np.ndarray, n_c: int) -> np.
     ``contacts`` must be ascending and unique and ``upper`` hold m (m + 1) / 2 values for m
     contacts (:func:`validate_flexibility` checks both).
     """
-    F = np.zeros((n_c, n_c))
-    i, j = _triu(len(contacts))
-    ci, cj = contacts[i], contacts[j]
-    F[ci, cj] = upper
-    F[cj, ci] = upper
-    return F
+    F = np.zeros(n_c * n_c)
+    upper_at, lower_at = _flat_triu(np.asarray(contacts, dtype=np.int64).tobytes(), n_c)
+    F[upper_at] = upper
+    F[lower_at] = upper
+    return F.reshape(n_c, n_c)
+
+
+@functools.lru_cache(maxsize=8)
+def _flat_triu(contacts: bytes, n_c: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices in an n_c x n_c matrix of the upper triangle on ``contacts`` (int64 bytes),
+    row by row, and of its mirror image. Cached: the contacts on the bridge change only when a
+    wheel enters or leaves it, so a run unpacks with a handful of index sets."""
+    c = np.frombuffer(contacts, dtype=np.int64)
+    if c.size and (c.min() < 0 or c.max() >= n_c):
+        raise IndexError(f"flexibility contacts outside 0..{n_c - 1}")
+    i, j = _triu(c.size)
+    ci, cj = c[i], c[j]
+    upper_at, lower_at = ci * n_c + cj, cj * n_c + ci
+    upper_at.flags.writeable = lower_at.flags.writeable = False
+    return upper_at, lower_at
 
 
 def validate_flexibility(msg: BridgeData, n_c: int) -> None:
@@ -889,7 +903,7 @@ def validate_flexibility(msg: BridgeData, n_c: int) -> None:
     ``msg.flexibility_upper`` has m (m + 1) / 2 values for them."""
     c = msg.flexibility_contacts
     where = f"BridgeData step {msg.step} from {msg.sender!r}"
-    if c.size and (c[-1] >= n_c or (c.size > 1 and not (np.diff(c) > 0).all())):
+    if c.size and (c[-1] >= n_c or (c.size > 1 and not (c[1:] > c[:-1]).all())):
         raise MessageError(
             f"{where}: flexibility_contacts must be ascending, unique and < {n_c}", "wrong_length"
         )

@@ -188,9 +188,10 @@ class Participant:
         self.ahead(2)
         finished = False
         last_solution = b""  # the payload of the Solution used last
-        n_c = self._n_c
+        lengths = {"lam": self._n_c, "uf": self._n_c}
+        wait = self.timeouts.step + self.REPORT_GRACE
         while True:
-            ev = self._next(q, self.timeouts.step + self.REPORT_GRACE, f"solution of step {self.step}")
+            ev = self._next(q, wait, f"solution of step {self.step}")
             if ev.tag == "start":  # the interface did not get our step-0 data yet
                 again = self._receive(Start, ev)
                 if again is None:
@@ -207,7 +208,7 @@ class Participant:
                 continue
             if ev.tag != "solution":
                 continue  # e.g. the JoinReply of another participant
-            sol = self._receive(Solution, ev, {"lam": n_c, "uf": n_c})
+            sol = self._receive(Solution, ev, lengths)
             if sol is None:
                 continue
             if sol.step < self.step:

@@ -775,3 +775,22 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def test_unpack_flexibility_with_changing_contacts_and_bad_indices():
+    """unpack_flexibility caches index sets per contact set: contact sets that change from one
+    call to the next (wheels entering and leaving the bridge) each give their own F back
+    exactly; contacts outside the matrix raise IndexError."""
+    rng = np.random.default_rng(5)
+    n_c = 7
+    for contacts in ([0, 1, 2], [2, 3, 6], [0, 1, 2], [5], [], [0, 1, 2, 3, 4, 5, 6], [2, 3, 6]):
+        c = np.array(contacts, dtype=np.int64)
+        F = np.zeros((n_c, n_c))
+        block = rng.standard_normal((c.size, c.size))
+        F[np.ix_(c, c)] = block + block.T
+        got_c, upper = pack_flexibility(F)
+        G = unpack_flexibility(got_c, upper, n_c)
+        assert G.tobytes() == F.tobytes()
+        assert G.shape == (n_c, n_c)
+    with pytest.raises(IndexError):
+        unpack_flexibility(np.array([1, 7]), np.zeros(3), n_c)

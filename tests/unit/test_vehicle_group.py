@@ -54,3 +54,17 @@ def test_batched_matvec_is_the_matrix_vector_product_row_by_row(k):
     Y = batched_matvec(A, X)
     assert np.allclose(Y, X @ A.T, rtol=1e-14, atol=1e-14)
     assert batched_matvec(A, X[3:4]).tobytes() == Y[3:4].tobytes()
+
+
+def test_solver_u_and_a_are_u_and_state_a_bitwise():
+    """VehicleSolver.u_and_a (what a distributed vehicle sends) equals u and state.a bit for bit."""
+    rng = np.random.default_rng(3)
+    solver = VehicleSolver(car2d(CAR2D_PRESETS["ice3"]), IntegratorParams.generalized_alpha(1e-3, 0.8))
+    nc = solver.model.n_contacts
+    solver.initialize(1e-3 * rng.standard_normal(nc), rng.standard_normal(nc), rng.standard_normal(nc))
+    for step in range(1, 6):
+        solver.predict(step)
+        solver.advance(solver.lam_static + 1e3 * rng.standard_normal(nc))
+        u, a = solver.u_and_a()
+        assert u.tobytes() == solver.u.tobytes()
+        assert a.tobytes() == solver.state.a.tobytes()
