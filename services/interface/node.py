@@ -141,6 +141,7 @@ class InterfaceNode:
         # the participant each data key belongs to
         self._owner = {self.keys.vehicle_data(k): f"vehicle{k}" for k in self.vehicle_slots}
         self._owner[self.keys.bridge_data] = "bridge"
+        self._slot_names = {k: f"vehicle{k}" for k in self.vehicle_slots}  # slot -> participant
         self._bounds = size_bounds(scenario)
         self.assigned: dict[str, str] = {}  # participant name -> instance id
         self.alive: set[str] = set()
@@ -482,16 +483,13 @@ class InterfaceNode:
         early, self._early = self._early, {}
         for name, (ev, msg) in early.items():
             self._use(name, ev, msg, step, got)
-        while len(got) < len(self.names):
-            ev = self._wait(
-                q,
-                deadline,
-                lambda got=got: (
-                    f"data of step {step} from " + ", ".join(n for n in self.names if n not in got)
-                ),
-                resend,
-            )
-            self._data(ev, step, got)
+
+        def what() -> str:
+            return f"data of step {step} from " + ", ".join(n for n in self.names if n not in got)
+
+        n = len(self.names)
+        while len(got) < n:
+            self._data(self._wait(q, deadline, what, resend), step, got)
         if step - 2 > 1:  # keep what duplicates are compared with: steps 0, 1 and the last two
             for name in self.names:
                 self._used[name].pop(step - 2, None)
@@ -518,7 +516,7 @@ class InterfaceNode:
             if name is None:
                 raise _Drop("unexpected", f"{ev.key} is no participant's data key in this run")
             msg = self._decode(cls, ev)
-            if msg.sender != name or (cls is VehicleData and f"vehicle{msg.slot}" != name):
+            if msg.sender != name or (cls is VehicleData and self._slot_names.get(msg.slot) != name):
                 raise _Drop(
                     "wrong_sender",
                     f"{cls.__name__} from {msg.sender!r}"

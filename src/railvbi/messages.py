@@ -175,6 +175,7 @@ PACKAGE = "railvbi.v1"
 PROTO_FILE = "railvbi/v1/messages.proto"
 
 _F64 = np.dtype("<f8")  # the wire's byte order, whatever the host's
+_NO_DOUBLES = np.frombuffer(b"", _F64)  # what an empty repeated double decodes to (read-only)
 
 
 class MessageError(ValueError):
@@ -354,15 +355,18 @@ def _decode_fast(cls: type[Message], data: bytes) -> Any:
         pb = cls._WIRE_CLASS.FromString(data)
     except (DecodeError, TypeError):
         return None
-    if _has_unknown_fields(pb) or pb.ByteSize() != len(data):
+    if pb.ByteSize() != len(data) or _has_unknown_fields(pb):
         return None
     values = _check_header(cls, pb, data)
     for name, proto_type in cls._FIELDS:
         value = getattr(pb, name)
         if proto_type == "repeated double":
-            if len(value) % 8:
+            if not value:
+                value = _NO_DOUBLES
+            elif len(value) % 8:
                 return None
-            value = np.frombuffer(value, _F64)  # read-only: `value` is immutable bytes
+            else:
+                value = np.frombuffer(value, _F64)  # read-only: `value` is immutable bytes
         elif proto_type == "repeated string":
             value = tuple(value)
         elif proto_type == "repeated uint32":

@@ -168,10 +168,19 @@ class ZenohTransport:
         return pub
 
     def subscribe(self, key_expr: str, sink: queue.SimpleQueue, tag: str) -> _Handle:
-        """Samples matching ``key_expr`` go into ``sink`` as ``Event(tag, key, payload)``."""
+        """Samples matching ``key_expr`` go into ``sink`` as ``Event(tag, key, payload)``.
 
-        def callback(sample):
-            sink.put(Event(tag, str(sample.key_expr), sample.payload.to_bytes()))
+        A key expression without wildcards matches only that key: its samples get the key as
+        given, without making a string of each sample's key."""
+        put = sink.put
+        if "*" in key_expr or "$" in key_expr:
+
+            def callback(sample):
+                put(Event(tag, str(sample.key_expr), sample.payload.to_bytes()))
+        else:
+
+            def callback(sample):
+                put(Event(tag, key_expr, sample.payload.to_bytes()))
 
         h = _Handle(self.session.declare_subscriber(key_expr, callback))
         self._handles.append(h)
