@@ -3,10 +3,10 @@
 Each source is a run log (``run.mcap`` of ``railvbi run --transport zenoh``, of any schema
 version), or, without LOG arguments, a fresh in-process run of ``--scenario`` (the messages the
 interface records, from ``railvbi.distributed.run_in_memory``). Its messages are grouped by step
-(log time) and written again, step by step, with what the interface's writer thread does
-(``railvbi.recording.Recorder``: register the channel, write each message, one chunk per step by
-``flush``, then ``close``): that time divided by the steps is the recording cost per step. The
-interface thread itself only queues the bytes (``railvbi.run_recorder.RunRecorder``). Every
+(log time) and written again, step by step, as the interface's recorder does
+(``railvbi.run_recorder.RunRecorder`` on ``railvbi.recording.Recorder``: register the channel,
+then ``write_step``: each message and one chunk per step, then ``close``): that time divided by
+the steps is the recording cost per step. Every
 source and compression is measured in turn, ``--repeats`` times, interleaved; the table shows
 medians.
 
@@ -69,17 +69,16 @@ def steps_of_run(scenario: str, overrides: list[str]):
 
 
 def record(steps, compression: str, folder: Path) -> tuple[float, int]:
-    """Write ``steps`` as the interface's writer thread does; (seconds per step, file bytes)."""
+    """Write ``steps`` as the interface's recorder does; (seconds per step, file bytes)."""
     from railvbi.recording import Recorder
 
     path = folder / f"bench-{compression}.mcap"
     rec = Recorder(path, metadata={"run_id": "bench"}, compression=compression)
     t0 = time.perf_counter()
     for msgs in steps:
-        for topic, name, data, payload, t in msgs:
+        for topic, name, data, _, _ in msgs:
             rec.register(topic, name, data)
-            rec.write(topic, payload, t)
-        rec.flush()
+        rec.write_step([(topic, payload, t, None) for topic, _, _, payload, t in msgs])
     rec.close()
     seconds = time.perf_counter() - t0
     return seconds / max(len(steps), 1), path.stat().st_size
