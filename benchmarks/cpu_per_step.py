@@ -30,6 +30,7 @@ Usage::
     python benchmarks/cpu_per_step.py                                  # N = 8, this checkout + floor
     python benchmarks/cpu_per_step.py --python /work/venvs/old/bin/python --repeats 2
     python benchmarks/cpu_per_step.py --vehicles 4 --steps 2000 --short 400 --json cpu.json
+    python benchmarks/cpu_per_step.py --quick                          # smoke test
 
 Exit status 0, 1 if a run failed, 2 on bad usage.
 """
@@ -315,7 +316,10 @@ def main(argv=None) -> int:
     p.add_argument("--no-floor", action="store_true", help="skip the floor")
     p.add_argument("--interval", type=float, default=0.05, help="[s] sampling interval (default 0.05)")
     p.add_argument("--json", help="write every figure here")
+    p.add_argument("--quick", action="store_true", help="smoke test: N = 2, 400 - 100 steps")
     a = p.parse_args(argv)
+    if a.quick:
+        a.vehicles, a.steps, a.short, a.repeats = 2, 400, 100, 1
     if a.vehicles < 1 or a.short < 1 or a.steps <= a.short or a.repeats < 1:
         p.error("--vehicles >= 1, --repeats >= 1 and --steps > --short >= 1")
     pythons = [sys.executable, *a.python]
@@ -383,27 +387,34 @@ def print_table(results: dict, n: int) -> None:
         return statistics.median(vals) if vals else None
 
     for role, name, _ in rows:
-        cells = []
-        for label in labels:
-            v = med(label, role, name)
-            cells.append(f"{'':>8}" if v is None else f"{v:8.1f}" if name == "vcsw" else f"{v:8.0f}")
-        print(f"| {role:<10} | {name:<16} | " + " | ".join(cells) + " |")
-    cells = []
-    for label in labels:
-        tot = [
-            sum(
-                rep[r]["total"] * (n if r == "vehicle" else 1)
-                for r in ("interface", "bridge", "vehicle")
-                if r in rep
-            )
-            for rep in results[label]
+        values = [med(label, role, name) for label in labels]
+        if name not in ("total", "main", "vcsw") and all(not v for v in values):
+            continue  # a thread that used no measurable CPU in any series
+        cells = [
+            f"{'':>8}" if v is None else f"{v:8.1f}" if name == "vcsw" else f"{v:8.0f}" for v in values
         ]
-        cells.append(f"{statistics.median(tot):8.0f}")
+        print(f"| {role:<10} | {name:<16} | " + " | ".join(cells) + " |")
+    cells = [f"{statistics.median(_all_cpu(rep, n) for rep in results[label]):8.0f}" for label in labels]
     print(f"| {'all':<10} | {'total':<16} | " + " | ".join(cells) + " |")
     cells = [
         f"{statistics.median(rep['_steps_per_s'] for rep in results[label]):8.0f}" for label in labels
     ]
     print(f"| {'run':<10} | {'steps/s':<16} | " + " | ".join(cells) + " |")
+    if "floor" in results:
+        floor = statistics.median(_all_cpu(rep, n) for rep in results["floor"])
+        for label in labels:
+            if label != "floor":
+                ratio = statistics.median(_all_cpu(rep, n) for rep in results[label]) / floor
+                print(f"CPU per step {label}/floor: {ratio:.2f}")
+
+
+def _all_cpu(rep: dict, n: int) -> float:
+    """µs of CPU per step of every process of one run (n vehicles)."""
+    return sum(
+        rep[r]["total"] * (n if r == "vehicle" else 1)
+        for r in ("interface", "bridge", "vehicle")
+        if r in rep
+    )
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ CASES = {
     "bench_recording.py": "us/step",
     "bench_secure.py": "steps/s",
     "bench_checks.py": "guarded/unguarded",
+    "cpu_per_step.py": "this/floor",
 }
 # shared modules, and the container benchmark (run by tests/system/test_containers.py, which
 # builds the image it needs)
