@@ -141,6 +141,7 @@ class InterfaceNode:
         # the participant each data key belongs to
         self._owner = {self.keys.vehicle_data(k): f"vehicle{k}" for k in self.vehicle_slots}
         self._owner[self.keys.bridge_data] = "bridge"
+        self._slot_names = {k: f"vehicle{k}" for k in self.vehicle_slots}  # slot -> participant
         self._bounds = size_bounds(scenario)
         self.assigned: dict[str, str] = {}  # participant name -> instance id
         self.alive: set[str] = set()
@@ -156,6 +157,11 @@ class InterfaceNode:
         self._unrecorded: Counter[str] = Counter()
         self._last_drop: dict[str, str] = {}  # participant -> last drop on its key (for timeouts)
         self._lengths_cache: dict[tuple[int, int], dict] = {}  # see _lengths
+        self._row_plan = [  # per vehicle of the train: its participant (None: a moving force), slice
+            (f"vehicle{k}" if v.model.is_constrained else None, self.slices[k])
+            for k, v in enumerate(self.train.vehicles)
+        ]
+        self._n_comp = len(scenario.monitor_components)
         self.interrupted = False  # set by a signal handler; acted on between waits
 
     POLL = 0.25  # [s] longest wait before looking at ``interrupted``
@@ -299,7 +305,7 @@ class InterfaceNode:
         setup_s = time.perf_counter() - t_setup
         t0 = time.perf_counter()
         self.log(f"all {len(self.names)} participants joined; stepping {self.n_steps} steps")
-        data[0] = self._row(0, init, lam)
+        self._row(0, init, lam, data[0])
         guard = StateGuard(sc, cols, lam)
         self._guard(guard, 0, data[0])
         checked = 1  # the first row the guard has not seen
@@ -323,7 +329,7 @@ class InterfaceNode:
                     )
             except np.linalg.LinAlgError as exc:
                 if step > 1:  # a blow-up the guard has not seen yet is the better report
-                    data[step - 1] = self._row(step - 1, got, lam_before)
+                    self._row(step - 1, got, lam_before, data[step - 1])
                     self._guard_rows(guard, checked, data[checked:step])
                 raise self._abort(f"step {step}: {exc}; likely cause: {likely_cause(sc)}") from None
             except ContactError as exc:
@@ -342,7 +348,7 @@ class InterfaceNode:
             # previous step (its state came with this step's data), the state guard in blocks
             # as in the in-process run, the recording of the step
             if step > 1:
-                data[step - 1] = self._row(step - 1, got, lam_before)
+                self._row(step - 1, got, lam_before, data[step - 1])
                 if step - checked >= StateGuard.BLOCK:
                     self._guard_rows(guard, checked, data[checked:step])
                     checked = step
@@ -352,7 +358,7 @@ class InterfaceNode:
                 self.recorder.flush()
             self.step = step + 1
             got = self._gather(q, step + 1)  # the state at `step` (and d for the next step)
-        data[self.n_steps] = self._row(self.n_steps, got, lam)
+        self._row(self.n_steps, got, lam, data[self.n_steps])
         self._guard_rows(guard, checked, data[checked : self.n_steps + 1])
         if self.progress is not None:
             self.progress(self.n_steps, self.n_steps)
@@ -401,21 +407,16 @@ class InterfaceNode:
         except StateDiverged as exc:
             raise self._abort(str(exc)) from None
 
-    def _row(self, step: int, got: dict, lam: np.ndarray) -> np.ndarray:
+    def _row(self, step: int, got: dict, lam: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The histories row of ``step`` into ``out`` (a row of the histories array)."""
         b = got["bridge"]
-        per_vehicle: list = []
-        for k, s in enumerate(self.slices):
-            if not self.train.vehicles[k].model.is_constrained:
-                per_vehicle.append(None)
-            else:
-                v = got[f"vehicle{k}"]
-                per_vehicle.append((v.u, v.a, lam[s]))
+        per_vehicle = [
+            None if name is None else (got[name].u, got[name].a, lam[s]) for name, s in self._row_plan
+        ]
         uz, az = b.uz, b.az
         if self.lateral:  # the block layout of the in-process monitors: z, then y
             uz, az = np.concatenate([uz, b.uy]), np.concatenate([az, b.ay])
-        return assemble_row(
-            step * self.dt, uz, az, self.train, per_vehicle, len(self.scenario.monitor_components)
-        )
+        return assemble_row(step * self.dt, uz, az, self.train, per_vehicle, self._n_comp, out)
 
     # -- gathering -------------------------------------------------------------------------------
     def _wait(self, q: queue.SimpleQueue, deadline: float, what, resend=None):
@@ -482,16 +483,13 @@ class InterfaceNode:
         early, self._early = self._early, {}
         for name, (ev, msg) in early.items():
             self._use(name, ev, msg, step, got)
-        while len(got) < len(self.names):
-            ev = self._wait(
-                q,
-                deadline,
-                lambda got=got: (
-                    f"data of step {step} from " + ", ".join(n for n in self.names if n not in got)
-                ),
-                resend,
-            )
-            self._data(ev, step, got)
+
+        def what() -> str:
+            return f"data of step {step} from " + ", ".join(n for n in self.names if n not in got)
+
+        n = len(self.names)
+        while len(got) < n:
+            self._data(self._wait(q, deadline, what, resend), step, got)
         if step - 2 > 1:  # keep what duplicates are compared with: steps 0, 1 and the last two
             for name in self.names:
                 self._used[name].pop(step - 2, None)
@@ -518,7 +516,7 @@ class InterfaceNode:
             if name is None:
                 raise _Drop("unexpected", f"{ev.key} is no participant's data key in this run")
             msg = self._decode(cls, ev)
-            if msg.sender != name or (cls is VehicleData and f"vehicle{msg.slot}" != name):
+            if msg.sender != name or (cls is VehicleData and self._slot_names.get(msg.slot) != name):
                 raise _Drop(
                     "wrong_sender",
                     f"{cls.__name__} from {msg.sender!r}"

@@ -35,8 +35,8 @@ Time fields of a message
 Write strategy
 --------------
 The file is written *chunked and indexed from the start*, and :meth:`Recorder.flush` (called
-once per step) closes the current chunk: it writes the chunk record and its message indexes
-and flushes the file to the operating system. So
+once per step) closes the current chunk: it writes the chunk record and flushes the file to the
+operating system. So
 
 - a SIGKILL loses at most what was written since the last ``flush()`` (the current step): the
   kernel keeps what was flushed, and everything before the last flush consists of complete
@@ -51,6 +51,12 @@ for long runs). The measured costs of both are in benchmarks/README.md ("bench_r
 the write strategy"). The price of a chunk per step is a larger summary (a
 chunk index per step: about 250 bytes with 18 channels) and per-chunk compression of one step
 only; :func:`recover` rewrites any file into 1 MiB zstd chunks if that matters.
+
+No message index records are written (the summary's chunk indexes, the statistics and the
+attachment and metadata indexes are): with a chunk per step they would add one record per
+channel and step, about a quarter of the writer's time per step (issue 11, target 6), for a
+seek within a chunk of one step. MCAP makes them optional; readers (``make_reader``, Foxglove)
+then scan a chunk to find its messages.
 
 ``flush()`` hands the data to the kernel, which is enough for a killed process. Pass
 ``fsync=True`` to also survive a power loss (an ``os.fsync`` per flush).
@@ -113,7 +119,7 @@ from mcap.records import (  # noqa: TID251
     Schema,
 )
 from mcap.stream_reader import StreamReader  # noqa: TID251
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer  # noqa: TID251
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer  # noqa: TID251
 
 from railvbi import __version__
 
@@ -151,6 +157,9 @@ _MEDIA_TYPES = {
 
 class RecorderClosedError(RuntimeError):
     """Raised by :meth:`Recorder.write`, ``register`` and ``flush`` after ``close()``."""
+
+
+_INDEXES = IndexType.ALL & ~IndexType.MESSAGE  # module docstring: "Write strategy"
 
 
 def _check_str_dict(what: str, d: dict) -> dict[str, str]:
@@ -239,7 +248,10 @@ class Recorder:
         self._file: IO[bytes] = open(self.path, "wb")  # closed in close()
         try:
             self._writer = Writer(
-                self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
+                self._file,
+                chunk_size=chunk_size,
+                compression=_COMPRESSION[compression],
+                index_types=_INDEXES,
             )
             self._writer.start(profile="", library=_LIBRARY)
             self._writer.add_metadata(METADATA_NAME, metadata)
@@ -382,6 +394,27 @@ class Recorder:
         KeyError
             If the topic was not registered.
         """
+        try:
+            with self._lock:
+                self._check(f"write to {topic!r}")
+                self._add(topic, payload, log_time_ns, publish_time_ns)
+        finally:
+            self._after_call()
+
+    def write_step(self, messages) -> None:
+        """``write`` every ``(topic, payload, log_time_ns, publish_time_ns)`` of ``messages`` in
+        order, then ``flush``: one step in one call (one lock, one chunk)."""
+        try:
+            with self._lock:
+                self._check("write a step")
+                for topic, payload, log_time_ns, publish_time_ns in messages:
+                    self._add(topic, payload, log_time_ns, publish_time_ns)
+                self._flush_locked()
+        finally:
+            self._after_call()
+
+    def _add(self, topic: str, payload, log_time_ns: int, publish_time_ns: int | None) -> None:
+        """The body of ``write``, under the lock."""
         # Validate before the mcap writer sees anything: an exception from inside it would leave
         # its state half updated (see _finalize).
         if publish_time_ns is None:
@@ -392,26 +425,21 @@ class Recorder:
             _check_time("log_time_ns", log_time_ns)
         if not (type(publish_time_ns) is int and 0 <= publish_time_ns < _U64):
             _check_time("publish_time_ns", publish_time_ns)
+        entry = self._channels.get(topic)
+        if entry is None:
+            raise KeyError(f"topic {topic!r} is not registered; call register() first")
+        channel_id = entry[0]
+        sequence = self._sequence[channel_id] + 1
         try:
-            with self._lock:
-                self._check(f"write to {topic!r}")
-                entry = self._channels.get(topic)
-                if entry is None:
-                    raise KeyError(f"topic {topic!r} is not registered; call register() first")
-                channel_id = entry[0]
-                sequence = self._sequence[channel_id] + 1
-                try:
-                    self._busy = self._tainted = True
-                    self._writer.add_message(
-                        channel_id, log_time_ns, payload, publish_time_ns, sequence & 0xFFFFFFFF
-                    )
-                    self._tainted = False
-                    self._sequence[channel_id] = sequence
-                    self._count += 1
-                finally:
-                    self._busy = False
+            self._busy = self._tainted = True
+            self._writer.add_message(
+                channel_id, log_time_ns, payload, publish_time_ns, sequence & 0xFFFFFFFF
+            )
+            self._tainted = False
+            self._sequence[channel_id] = sequence
+            self._count += 1
         finally:
-            self._after_call()
+            self._busy = False
 
     def flush(self) -> None:
         """Close the current chunk and hand everything written so far to the OS.
@@ -422,15 +450,18 @@ class Recorder:
         try:
             with self._lock:
                 self._check("flush")
-                try:
-                    self._busy = self._tainted = True
-                    self._writer.flush()
-                    self._tainted = False
-                    self._sync()
-                finally:
-                    self._busy = False
+                self._flush_locked()
         finally:
             self._after_call()
+
+    def _flush_locked(self) -> None:
+        try:
+            self._busy = self._tainted = True
+            self._writer.flush()
+            self._tainted = False
+            self._sync()
+        finally:
+            self._busy = False
 
     def close(self) -> bool:
         """Finalize the file (summary, indexes, footer) and close it. Idempotent.

@@ -612,9 +612,9 @@ def test_fault_across_containers_stops_everyone_naming_the_lost_participant(imag
     s = json.loads(summary.stdout)
     log = read_run(mcap)
     done = steps_complete(log, N_VEHICLES + 1)
-    # every complete step up to the fault. A killed interface may lose the step being written
-    # and the one being gathered, and the participants may already be one step further: the
-    # interface publishes a step's Solution before it hands that step to the recorder.
+    # every complete step up to the fault. A killed interface may lose the step it was writing
+    # (it publishes a step's Solution before it records the step), the participants may already
+    # be a step further, and the step they name may count from 0 or 1 (see above).
     lag = 3 if fault == "kill-interface" else 1
     assert done >= min(steps) - lag >= 100, (done, steps)
     if fault == "kill-interface":
