@@ -113,6 +113,7 @@ class LinearIntegrator:
     """
 
     DENSE_MAX = 64
+    SMALL_STACK = 1024  # update_stacked: up to this many state entries, the few-calls form
     BAND_MAX = 400  # half-bandwidth up to which a banded Cholesky factor is used
 
     def __init__(self, M, C, K, params: IntegratorParams):
@@ -213,6 +214,11 @@ class LinearIntegrator:
         u, v, a = s[..., :n], s[..., n : 2 * n], s[..., 2 * n :]
         out = np.empty_like(s)
         a_next, v_next = out[..., 2 * n :], out[..., n : 2 * n]
+        if s.size <= self.SMALL_STACK:  # small arrays: fewer calls beat fewer temporaries
+            np.subtract(self._a0 * du - self._a2 * v, self._a3 * a, out=a_next)
+            np.add(v, dt * ((1 - g) * a + g * a_next), out=v_next)
+            np.add(u, du, out=out[..., :n])
+            return out
         # in place, operation by operation the same as ``update`` (so the same bits), fewer temporaries
         np.multiply(self._a0, du, out=a_next)
         a_next -= self._a2 * v

@@ -26,6 +26,7 @@ CASES = {
     "bench_secure.py": "steps/s",
     "bench_checks.py": "guarded/unguarded",
     "cpu_per_step.py": "this/floor",
+    "bench_before_after.py": "iterative/llm",
 }
 # shared modules, and the container benchmark (run by tests/system/test_containers.py, which
 # builds the image it needs)

@@ -76,10 +76,11 @@ def test_effective_stiffness_is_factorized_once():
     assert integ.n_factorizations == 1
 
 
+@pytest.mark.parametrize("n", [12, 400])
 @pytest.mark.parametrize("rho_inf", [None, 0.8])
-def test_update_stacked_gives_the_bits_of_update(rho_inf):
-    """The in-place stacked update (one row per subsystem) equals ``update`` bit for bit, for the
-    Newmark and the generalized-alpha coefficients."""
+def test_update_stacked_gives_the_bits_of_update(rho_inf, n):
+    """The stacked update (one row per subsystem; small and large stacks take different forms)
+    equals ``update`` bit for bit, for the Newmark and the generalized-alpha coefficients."""
     from railvbi.integrator import IntegratorParams, LinearIntegrator, State
 
     params = (
@@ -88,7 +89,6 @@ def test_update_stacked_gives_the_bits_of_update(rho_inf):
         else IntegratorParams.generalized_alpha(1e-3, rho_inf)
     )
     rng = np.random.default_rng(7)
-    n = 12
     K = np.diag(rng.random(n) + 1.0)
     integ = LinearIntegrator(np.eye(n), 0.02 * K, K, params)
     s = rng.standard_normal((5, 3 * n)) * 10.0 ** rng.integers(-8, 3, (5, 3 * n))
