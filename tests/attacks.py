@@ -202,6 +202,13 @@ INJECTIONS: tuple[Injection, ...] = (
         dropped="stale",
     ),
     Injection(
+        "VehicleData of an old step with NaN",  # dropped for its content, however late it is
+        lambda c, sha: [
+            (_k(c).vehicle_data(0), c.vehicle_data(c.step - 5, float("nan")).to_bytes())
+        ],
+        dropped="non_finite",
+    ),
+    Injection(
         "Solution of a future step",
         lambda c, sha: [(_k(c).solution, c.solution(c.step + 7).to_bytes())],
         dropped="wrong_step",

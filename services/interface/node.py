@@ -539,6 +539,11 @@ class InterfaceNode:
         elif s < step:
             kept = self._used[name].get(s)
             if kept is None:
+                if s >= 0:  # an invalid message is dropped for what is wrong in it, late or not
+                    try:
+                        self._check(msg, name, s)
+                    except _Drop as d:
+                        return self._drop_data(name, ev, d)
                 return self._drop_data(
                     name, ev, _Drop("stale", f"{cls.__name__} of step {s} from {name} at step {step}")
                 )
