@@ -203,9 +203,7 @@ INJECTIONS: tuple[Injection, ...] = (
     ),
     Injection(
         "VehicleData of an old step with NaN",  # dropped for its content, however late it is
-        lambda c, sha: [
-            (_k(c).vehicle_data(0), c.vehicle_data(c.step - 5, float("nan")).to_bytes())
-        ],
+        lambda c, sha: [(_k(c).vehicle_data(0), c.vehicle_data(c.step - 5, float("nan")).to_bytes())],
         dropped="non_finite",
     ),
     Injection(
