@@ -450,12 +450,37 @@ class SpectralProfile:
         return _finish(out.reshape(xa.shape))
 
     def derivative(self) -> SpectralProfile:
-        """The slope r'(x) = −Σ a_k Ω_k sin(Ω_k x + φ_k) = Σ a_k Ω_k cos(Ω_k x + φ_k + π/2) [m/m]."""
-        return SpectralProfile(
-            amplitudes=self.amplitudes * self.wavenumbers,
-            wavenumbers=self.wavenumbers,
-            phases=self.phases + 0.5 * np.pi,
-        )
+        """The slope r'(x) = −Σ a_k Ω_k sin(Ω_k x + φ_k) = Σ a_k Ω_k cos(Ω_k x + φ_k + π/2) [m/m].
+
+        Made once per profile (the same object on every call), so that its grid factors are
+        kept too (``on_grid``)."""
+        d = self.__dict__.get("_derivative")
+        if d is None:
+            d = SpectralProfile(
+                amplitudes=self.amplitudes * self.wavenumbers,
+                wavenumbers=self.wavenumbers,
+                phases=self.phases + 0.5 * np.pi,
+            )
+            self.__dict__["_derivative"] = d  # frozen dataclass: a cache, not a field
+        return d
+
+    def __getstate__(self) -> dict:
+        """Pickled without the caches (``derivative``, ``_grid_factors``): they are rebuilt."""
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
+
+    def _grid_factors(self, step: float, m_block: int) -> tuple[np.ndarray, np.ndarray]:
+        """cos(Ω_k y_m) and sin(Ω_k y_m), y_m = m·step, m < m_block, shape (N, m_block): the same
+        for every grid of this spacing (every contact of a run), so the last ones are kept."""
+        key = (step, m_block)
+        kept = self.__dict__.get("_factors")
+        if kept is not None and kept[0] == key:
+            return kept[1], kept[2]
+        y_arg = np.multiply.outer(self.wavenumbers, step * np.arange(m_block))  # (N, M)
+        cos_y, sin_y = np.cos(y_arg), np.sin(y_arg)
+        cos_y.setflags(write=False)
+        sin_y.setflags(write=False)
+        self.__dict__["_factors"] = (key, cos_y, sin_y)
+        return cos_y, sin_y
 
     def on_grid(self, start: float, step: float, n: int) -> np.ndarray:
         """Evaluate r at the uniform grid x_i = start + i·step, i = 0..n−1.
@@ -494,9 +519,7 @@ class SpectralProfile:
             return np.empty(0, dtype=np.float64)
         m_block = min(n, _GRID_BLOCK)
         n_blocks = -(-n // m_block)
-        y_arg = np.multiply.outer(self.wavenumbers, step * np.arange(m_block))  # (N, M)
-        cos_y = np.cos(y_arg)
-        sin_y = np.sin(y_arg)
+        cos_y, sin_y = self._grid_factors(step, m_block)
         out = np.empty(n_blocks * m_block, dtype=np.float64)
         rows = max(1, _CHUNK_ELEMENTS // max(self.amplitudes.size, 1))
         for j0 in range(0, n_blocks, rows):

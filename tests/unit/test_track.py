@@ -323,6 +323,35 @@ def test_on_grid_agrees_with_direct_evaluation():
     assert p.on_grid(0.0, 1.0, 0).shape == (0,)
 
 
+def test_on_grid_keeps_its_factors_without_changing_a_bit():
+    """The grid factors kept from one call to the next (every contact of a run has the same
+    spacing) give the values a fresh profile gives, bit for bit, for any sequence of starts,
+    spacings and lengths; the derivative is made once; a pickled profile carries no cache."""
+    import pickle
+
+    def fresh():
+        return SpectralProfile.from_psd(german_psd, 1.0, 80.0, seed=phase_seed(5, "alignment"))
+
+    p = fresh()
+    calls = [
+        (0.0, 0.0833, 700),
+        (-12.5, 0.0833, 700),
+        (3.0, 0.0833, 90),
+        (3.0, 0.05, 700),
+        (0.0, 0.0833, 700),
+    ]
+    for start, step, n in calls:
+        assert p.on_grid(start, step, n).tobytes() == fresh().on_grid(start, step, n).tobytes()
+        slope = p.derivative().on_grid(start, step, n)
+        assert slope.tobytes() == fresh().derivative().on_grid(start, step, n).tobytes()
+    assert p.derivative() is p.derivative()
+    q = pickle.loads(pickle.dumps(p))
+    assert "_factors" not in q.__dict__ and "_derivative" not in q.__dict__
+    assert q.on_grid(1.0, 0.0833, 300).tobytes() == p.on_grid(1.0, 0.0833, 300).tobytes()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.phases = p.phases
+
+
 def test_spectral_profile_matches_explicit_sum():
     """__call__ evaluates sum_k a_k cos(Omega_k x + phi_k) for scalar and 2-D input."""
     p = SpectralProfile(np.array([1e-3, 2e-3]), np.array([0.5, 2.0]), np.array([0.1, 1.0]))
