@@ -27,6 +27,7 @@ CASES = {
     "bench_checks.py": "guarded/unguarded",
     "cpu_per_step.py": "this/floor",
     "bench_before_after.py": "iterative/llm",
+    "bench_setup.py": "rebuilt/kept",
 }
 # shared modules, and the container benchmark (run by tests/system/test_containers.py, which
 # builds the image it needs)
