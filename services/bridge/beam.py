@@ -41,7 +41,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .eigen import lowest_eigenpairs
+from .eigen import check_eigenpairs, lowest_eigenpairs
 
 
 @dataclass(frozen=True)
@@ -260,6 +260,7 @@ def modes(M, K, n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     size = Md.shape[0]
     n = size if n is None else min(int(n), size)
     w2, phi = sla.eigh(Kd, Md, subset_by_index=[0, n - 1])
+    check_eigenpairs(w2, phi, n)
     big = np.argmax(np.abs(phi), axis=0)
     phi *= np.sign(phi[big, np.arange(phi.shape[1])])
     return np.sqrt(np.maximum(w2, 0.0)), phi

@@ -39,3 +39,13 @@ def lowest_eigenpairs(K, M, k: int, sigma: float, vectors: bool = True):
     w2, phi = spla.eigsh(K, k=k, M=sp.csc_matrix(M), sigma=sigma, which="LM", v0=v0)
     order = np.argsort(w2)
     return w2[order], phi[:, order]
+
+
+def check_eigenpairs(w2: np.ndarray, phi: np.ndarray, n: int) -> None:
+    """LAPACK may return fewer eigenpairs than asked, or non-finite ones, for matrices whose
+    scales are extreme (a mass per length of 1e-300 kg/m, say): a LinAlgError naming it."""
+    if w2.size != n or not (np.isfinite(w2).all() and np.isfinite(phi).all()):
+        raise np.linalg.LinAlgError(
+            f"the eigenproblem K phi = omega^2 M phi gave {int(np.isfinite(w2).sum())} finite "
+            f"eigenpairs of the {n} asked for (mass and stiffness of extreme scales)"
+        )

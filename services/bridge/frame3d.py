@@ -88,7 +88,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .eigen import lowest_eigenpairs
+from .eigen import check_eigenpairs, lowest_eigenpairs
 
 DOF_NAMES = ("u", "v", "w", "rx", "ry", "rz")
 """Names of the six DOFs of a node, in their order: translations x, y, z and rotations about x, y, z."""
@@ -739,6 +739,7 @@ def _eigen(M, K, n: int) -> tuple[np.ndarray, np.ndarray]:
     else:
         w2, phi = lowest_eigenpairs(K, M, n, sigma=-1.0)
         phi /= np.sqrt(np.einsum("ij,ij->j", phi, M @ phi))
+    check_eigenpairs(w2, phi, n)
     big = np.argmax(np.abs(phi), axis=0)
     phi *= np.sign(phi[big, np.arange(phi.shape[1])])
     return np.maximum(w2, 0.0), phi

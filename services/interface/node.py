@@ -42,7 +42,7 @@ from collections import Counter
 
 import numpy as np
 
-from railvbi.checks import StateDiverged, StateGuard, likely_cause
+from railvbi.checks import ModelError, StateDiverged, StateGuard, likely_cause, modes_error, numerics
 from railvbi.messages import (
     BridgeData,
     Control,
@@ -67,6 +67,7 @@ from railvbi.runner import (
     fill_wheel_columns,
     history_columns,
     make_summary,
+    modal_reports,
 )
 from railvbi.scenario import Scenario
 from railvbi.transport import Publisher, Transport
@@ -272,6 +273,14 @@ class InterfaceNode:
         r0, rate, accel = initial_rail_rates(r_before, r_table, self.dt)
 
         self._join_phase(q)
+        # the bridge's modes (summary.json), before anyone steps: a bridge without them is refused
+        # (once the participants have joined, so that they hear the ABORT and stop at once)
+        try:
+            with numerics(modes_error(sc)):
+                modal = modal_reports(sc)
+        except ModelError as exc:
+            self._abort(str(exc))
+            raise
         start = Start(
             run_id=self.run_id,
             step=0,
@@ -366,7 +375,7 @@ class InterfaceNode:
         wall = time.perf_counter() - t0
         fill_wheel_columns(cols, data, self.train)
         cols, data = add_contact_columns(cols, data, self.train, sc.contact)
-        summary = make_summary(cols, data, sc, "llm", self.n_steps, wall, setup_s)
+        summary = make_summary(cols, data, sc, "llm", self.n_steps, wall, setup_s, modal=modal)
         summary.update(
             transport="zenoh",
             run_id=self.run_id,

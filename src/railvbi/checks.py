@@ -697,6 +697,8 @@ def describe_fault(exc: BaseException) -> str:
     if isinstance(exc, sla.LinAlgWarning):
         return "an ill-conditioned system (the values are too far apart in scale)"
     if isinstance(exc, np.linalg.LinAlgError):
+        if text.startswith("the eigenproblem"):  # bridge.eigen.check_eigenpairs: its own words
+            return text
         if "positive definite" in text or "leading minor" in text:
             return "a matrix that should be positive definite is not"
         return "a singular system"
@@ -711,6 +713,27 @@ def describe_fault(exc: BaseException) -> str:
     if "invalid" in text:
         return "an invalid operation (0/0 or inf - inf)"
     return "a floating-point fault"
+
+
+def modes_error(sc: Scenario) -> Callable[[str], Exception]:
+    """The error for ``numerics`` while the bridge's modes are computed (summary.json's damping and
+    EN reports; the runs compute them before their first step)."""
+
+    def error(problem: str) -> Exception:
+        return ModelError(
+            f"{sc.path}: the bridge's modes cannot be computed from these values: {problem}"
+        )
+
+    return error
+
+
+def check_modes(sc: Scenario) -> None:
+    """Refuse (:class:`ModelError`) a scenario whose bridge has no computable modes, before any
+    process of a distributed run starts (each computes them itself otherwise, too late)."""
+    from railvbi.runner import modal_reports
+
+    with numerics(modes_error(sc)):
+        modal_reports(sc)
 
 
 @contextlib.contextmanager

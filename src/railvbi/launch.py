@@ -407,13 +407,14 @@ def run_embedded(
     work estimate, ``force``; the output folder) run here, once, before any process starts.
     Returns the exit status (that of the interface, or of the first participant that failed).
     """
-    from railvbi.checks import preflight
+    from railvbi.checks import check_modes, preflight
     from railvbi.distributed import participant_count
     from railvbi.runner import check_output_dir
 
     sc = load_scenario(scenario_path, overrides)
     check_output_dir(out_dir)
     preflight(sc, force=force, strict=strict, warn=warn or warning_log(), out_dir=out_dir)
+    check_modes(sc)
     timeouts = ["--join-timeout", str(join_timeout), "--step-timeout", str(step_timeout), "--quiet"]
     infra: list[tuple[str, list[str]]] = []
     if secure is not None:

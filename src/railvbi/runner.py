@@ -426,6 +426,7 @@ def run_scenario(
             sc.contact,
         )
         static = sim.initialize()
+        modal = modal_reports(sc, sim.bridge.model)  # a bridge without modes: refused here
         stepper, obj = make_stepper(sim, solver, sc)
         cols = history_columns(train, sc.monitors, sc.monitor_components)
         data = _allocate(n_steps + 1, len(cols))
@@ -449,7 +450,7 @@ def run_scenario(
         wall = time.perf_counter() - t0
         fill_wheel_columns(cols, data, train)
         cols, data = add_contact_columns(cols, data, train, sc.contact)
-    summary = make_summary(cols, data, sc, solver, n_steps, wall, setup_s, sim.bridge.model)
+    summary = make_summary(cols, data, sc, solver, n_steps, wall, setup_s, modal=modal)
     if solver == "iterative":
         it = np.array(obj.iterations)
         summary["iterations"] = {
@@ -542,6 +543,14 @@ def en1991_report(sc: Scenario, model=None) -> dict:
     }
 
 
+def modal_reports(sc: Scenario, model=None) -> dict:
+    """summary.json's ``damping`` and ``en1991`` (the bridge's modes), from the bridge ``model``
+    (built from ``sc`` if None). The runs compute them before their first step, inside their
+    model checks, so that a bridge whose modes cannot be computed is refused before any work."""
+    model = model if model is not None else sc.build_bridge()
+    return {"damping": damping_report(sc, model), "en1991": en1991_report(sc, model)}
+
+
 def make_summary(
     cols,
     data,
@@ -551,9 +560,12 @@ def make_summary(
     wall: float,
     setup_s: float,
     bridge_model=None,
+    modal: dict | None = None,
 ) -> dict:
     """summary.json content; ``max_abs`` maps every history column but t to max |value|;
-    ``damping`` states the bridge damping and the ratio of every mode used (``damping_report``)."""
+    ``damping`` states the bridge damping and the ratio of every mode used (``damping_report``).
+    ``modal``: ``modal_reports`` already made (else made here from ``bridge_model``)."""
+    modal = modal if modal is not None else modal_reports(sc, bridge_model)
     max_abs = {c: float(np.max(np.abs(data[:, i]))) for i, c in enumerate(cols) if c != "t"}
     return {
         "railvbi_version": __version__,
@@ -570,8 +582,8 @@ def make_summary(
         "time_per_step_us": wall / n_steps * 1e6,
         "overrides": list(sc.overrides),
         "max_abs": max_abs,
-        "damping": damping_report(sc, bridge_model),
-        "en1991": en1991_report(sc, bridge_model),
+        "damping": modal["damping"],
+        "en1991": modal["en1991"],
         "static_contact_forces": _static_forces(sc),
         "contact": contact_summary(cols, data, sc),
     }

@@ -584,11 +584,14 @@ def run_sweep(
     # every train must build on this scenario (model offered, HSLM-B span): fail before running
     firsts = {t: analysis_scenario(ctx0, Analysis(0, t, speeds[0])) for t in trains}
     _preflight(ctx0, trains, speeds, engine, force=force, strict=strict, warn=warn)
-    freqs = bridge_frequencies(base, 3)
-    cutoff = en1991.acceleration_cutoff(freqs)
+    from railvbi.checks import modes_error, numerics
+
+    with numerics(modes_error(base)):  # the bridge's modes and the static companion: before any analysis
+        freqs = bridge_frequencies(base, 3)
+        cutoff = en1991.acceleration_cutoff(freqs)
+        static = {t: static_envelope(sc) for t, sc in firsts.items()}
     track_form = base.bridge.get("track_form", "ballasted")
     limit = en1991.DECK_ACCELERATION_LIMITS[track_form]
-    static = {t: static_envelope(sc) for t, sc in firsts.items()}
     spec = definition(base, overrides, trains, model, speeds, engine)
 
     try:

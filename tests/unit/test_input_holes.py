@@ -237,3 +237,74 @@ def test_a_wavelength_too_short_for_floating_point_is_refused(tmp_path, capsys):
         "irregularity.wavelength_min=5e-324",
         key="irregularity.wavelength_min",
     )
+
+
+@pytest.mark.parametrize("mass", ["1e-300", "5e-324"])
+@pytest.mark.parametrize("transport", ["inproc", "zenoh"])
+def test_a_bridge_without_computable_modes_is_refused_before_the_run(
+    tmp_path, capsys, monkeypatch, mass, transport
+):
+    """bridge.mass = 1e-300 or 5e-324 kg/m: LAPACK returns no eigenpairs (or fails), and the
+    summary's modal reports, computed after the time loop, raised IndexError / LinAlgError
+    tracebacks (the fuzzer found them). Now the modes are computed before the first step: one
+    line, exit 2, no output folder; a distributed run refuses before any process starts."""
+    out = tmp_path / "o"
+    stepped = []
+    monkeypatch.setattr(runner, "make_stepper", lambda *a, **k: stepped.append(1) or None)
+    line = refused(
+        capsys,
+        YANG,
+        "run",
+        YANG,
+        "--out",
+        out,
+        "--transport",
+        transport,
+        "--set",
+        f"bridge.mass={mass}",
+        key="modes" if transport == "zenoh" else "cannot be built",
+    )
+    assert "eigen" in line or "positive definite" in line, line
+    assert not stepped and not out.exists()
+
+
+def test_a_distributed_interface_refuses_a_bridge_without_modes_and_stops_the_participants():
+    """The interface process (compose, ``railvbi service``) checks the modes itself, once the
+    participants have joined: it raises ModelError and its ABORT stops them at once, instead of
+    leaving them to their 60 s timeouts (here on the in-memory bus)."""
+    import time
+
+    from railvbi.checks import ModelError
+    from railvbi.distributed import run_in_memory
+    from railvbi.participant import Timeouts
+    from railvbi.scenario import load_scenario
+
+    sc = load_scenario(YANG, ["bridge.mass=5e-324"])
+    t0 = time.monotonic()
+    with pytest.raises(ModelError, match="modes cannot be computed"):
+        run_in_memory(sc, timeouts=Timeouts(join=60.0, step=60.0))
+    assert time.monotonic() - t0 < 30.0  # the participants heard the ABORT: no timeout was reached
+
+
+@pytest.mark.parametrize("mass", ["1e-300", "5e-324"])
+def test_a_sweep_on_a_bridge_without_computable_modes_is_refused(tmp_path, capsys, mass):
+    """The same values in a sweep raised LinAlgError tracebacks from the sweep's frequencies:
+    now one line, exit 2, and no sweep folder."""
+    hslm = SCENARIOS / "hslm-20m-simply-supported.toml"
+    out = tmp_path / "sweep"
+    refused(
+        capsys,
+        hslm,
+        "sweep",
+        hslm,
+        "--out",
+        out,
+        "--trains",
+        "HSLM-A1",
+        "--speeds",
+        "200",
+        "--set",
+        f"bridge.mass={mass}",
+        key="modes cannot be computed",
+    )
+    assert not out.exists()

@@ -507,7 +507,14 @@ def run(
     """
     from railvbi.checks import ModelError, StateDiverged, StateGuard, numerics
     from railvbi.interface.coordinator import Simulation
-    from railvbi.runner import RunResult, _allocate, _unchecked, history_columns, make_summary
+    from railvbi.runner import (
+        RunResult,
+        _allocate,
+        _unchecked,
+        history_columns,
+        make_summary,
+        modal_reports,
+    )
 
     check_applicable(sc)
     if compiled is None:
@@ -538,6 +545,7 @@ def run(
             n_steps,
         )
         static = sim.initialize()
+        modal = modal_reports(sc, model) if summary else None  # refused here, not after the run
         cols = history_columns(train, sc.monitors, sc.monitor_components)
         data = _allocate(n_steps + 1, len(cols))
         t_tables = time.perf_counter()
@@ -560,7 +568,7 @@ def run(
         StateGuard(sc, cols, static).check_rows(0, data)
     times = LoopTimes(t_tables - t_setup, t_jit - t_tables, t_loop - t_jit, wall)
     if summary:
-        info = make_summary(cols, data, sc, "llm", n_steps, wall, t_loop - t_setup, sim.bridge.model)
+        info = make_summary(cols, data, sc, "llm", n_steps, wall, t_loop - t_setup, modal=modal)
     else:
         max_abs = np.max(np.abs(data), axis=0)
         info = {
