@@ -727,15 +727,6 @@ def modes_error(sc: Scenario) -> Callable[[str], Exception]:
     return error
 
 
-def check_modes(sc: Scenario) -> None:
-    """Refuse (:class:`ModelError`) a scenario whose bridge has no computable modes, before any
-    process of a distributed run starts (each computes them itself otherwise, too late)."""
-    from railvbi.runner import modal_reports
-
-    with numerics(modes_error(sc)):
-        modal_reports(sc)
-
-
 @contextlib.contextmanager
 def numerics(make_error: Callable[[str], Exception]) -> Iterator[None]:
     """Floating-point overflow, invalid operations and division by zero (numpy), singular or

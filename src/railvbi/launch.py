@@ -407,9 +407,9 @@ def run_embedded(
     work estimate, ``force``; the output folder) run here, once, before any process starts.
     Returns the exit status (that of the interface, or of the first participant that failed).
     """
-    from railvbi.checks import check_modes, preflight
+    from railvbi.checks import preflight
     from railvbi.distributed import participant_count
-    from railvbi.runner import check_output_dir
+    from railvbi.runner import check_modes, check_output_dir
 
     sc = load_scenario(scenario_path, overrides)
     check_output_dir(out_dir)

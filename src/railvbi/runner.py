@@ -551,6 +551,15 @@ def modal_reports(sc: Scenario, model=None) -> dict:
     return {"damping": damping_report(sc, model), "en1991": en1991_report(sc, model)}
 
 
+def check_modes(sc: Scenario) -> None:
+    """Refuse (:class:`~railvbi.checks.ModelError`) a scenario whose bridge has no computable modes,
+    before any process of a distributed run starts (each would find it itself, later)."""
+    from railvbi.checks import modes_error, numerics
+
+    with numerics(modes_error(sc)):
+        modal_reports(sc)
+
+
 def make_summary(
     cols,
     data,
