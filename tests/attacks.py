@@ -354,10 +354,10 @@ class Attacker:
     """Watches a run through ``transport`` (subscribed to everything of the run) and publishes
     ``injections`` at their moment; ``publish(key, payload)`` sends (a fresh put per message).
 
-    "start" injections are sent every 20 ms until the run starts (early joins race the genuine
-    ones); "mid" injections once, after the Solution of ``TRIGGER``. ``watch``: the key
-    expressions to subscribe to (default everything of the run; an identity of a secure run
-    may subscribe to less).
+    "start" injections are sent every 20 ms and on each Join seen until the run starts (early
+    joins race the genuine ones); "mid" injections once, after the Solution of ``TRIGGER``.
+    ``watch``: the key expressions to subscribe to (default everything of the run; an identity of
+    a secure run may subscribe to less).
     """
 
     def __init__(
@@ -425,6 +425,11 @@ class Attacker:
             msg = self._observe(ev)
             if isinstance(msg, Start):
                 started = True
+            elif isinstance(msg, Join) and early and not started:
+                # at once on each Join seen (not only every 20 ms): a join phase that ends within
+                # 20 ms of the first Join would leave the injections that need one unsent
+                for inj in early:
+                    self._send(inj)
             due = isinstance(msg, Solution) and msg.sender == "interface" and msg.step >= self.trigger
             if due and mid:
                 # the queue may hold a backlog of the run's messages: catch up to the latest
