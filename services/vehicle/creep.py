@@ -22,6 +22,7 @@ the step exact. The creep coefficients come from Hertz's contact ellipse and Kal
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,6 +92,22 @@ def hertz_ellipse(load: float, A: float, B: float) -> tuple[float, float]:
     major = (3 * load * (ellipk(m) - ellipe(m)) / (2 * np.pi * e_star * m * Am)) ** (1 / 3)
     minor = major * np.sqrt(1 - m)
     return (major, minor) if A <= B else (minor, major)
+
+
+MIN_SPEED = 0.1  # [m/s] the linear creep law's damping 2 f22 / V grows without bound as V -> 0
+
+
+def ellipse_ratio(rolling_radius: float, rail_head_radius: float) -> float:
+    """a/b of Hertz's ellipse of a conical wheel of rolling radius r0 [m] on a rail crown of
+    transverse radius R_r [m] (the ratio does not depend on the load); nan where the radii are too
+    far apart for floating point. Kalker's table covers 0.1 <= a/b <= 10."""
+    try:
+        with np.errstate(all="ignore"):
+            a, b = hertz_ellipse(1.0, 1 / (2 * rolling_radius), 1 / (2 * rail_head_radius))
+            g = float(a / b)
+    except (ValueError, ArithmeticError):
+        return math.nan
+    return g if math.isfinite(g) else math.nan
 
 
 def kalker_coefficients(a: float, b: float) -> tuple[float, float]:

@@ -740,3 +740,7 @@ def numerics(make_error: Callable[[str], Exception]) -> Iterator[None]:
                 yield
             except (*FP_ERRORS, RuntimeWarning, sla.LinAlgWarning) as exc:
                 raise make_error(describe_fault(exc)) from None
+            except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
+                if "singular" not in str(exc):
+                    raise
+                raise make_error("a singular system") from None

@@ -676,6 +676,15 @@ def _apply_creep(contact: dict, run: dict, vehicles: list[dict], file: str) -> N
                 "contact.lateral",
                 f'"creep" needs car3d vehicles (vehicle {i} is {v["kind"]}); or lateral = "rigid"',
             )
+    from railvbi.vehicle import creep
+
+    if run["speed"] < creep.MIN_SPEED:
+        raise ScenarioError(
+            file,
+            "run.speed",
+            f'{run["speed"]:g} m/s: lateral = "creep" needs at least {creep.MIN_SPEED:g} m/s (the '
+            "linear creep law's damping 2 f22 / V grows without bound as V -> 0)",
+        )
     coefficients = contact["creep_coefficients"]
     if coefficients is not None and len(coefficients) != 2:
         raise ScenarioError(
@@ -683,6 +692,19 @@ def _apply_creep(contact: dict, run: dict, vehicles: list[dict], file: str) -> N
             "contact.creep_coefficients",
             f"must be [f11, f22] in N (got {len(coefficients)} values)",
         )
+    if coefficients is None:  # from Hertz's ellipse and Kalker's table: the ellipse must be in it
+        R = contact["rail_head_radius"]
+        for i, v in enumerate(vehicles):
+            g = creep.ellipse_ratio(v["rolling_radius"], R)
+            if not 0.1 <= g <= 10.0:
+                raise ScenarioError(
+                    file,
+                    "contact.rail_head_radius",
+                    f"{R:g} m with the rolling radius {v['rolling_radius']:g} m of vehicle {i} "
+                    f"gives a contact ellipse a/b = {g:.3g}, outside Kalker's table (0.1 to 10); "
+                    "give contact.creep_coefficients = [f11, f22] [N], or the radii of a real "
+                    "wheel and rail (a rail crown of about 0.3 m)",
+                )
     for v in vehicles:
         v["creep"] = {
             "speed": run["speed"],

@@ -308,3 +308,48 @@ def test_a_sweep_on_a_bridge_without_computable_modes_is_refused(tmp_path, capsy
         key="modes cannot be computed",
     )
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "override,key,problem",
+    [
+        ("contact.rail_head_radius=1e-12", "contact.rail_head_radius", "outside Kalker's table"),
+        ("contact.rail_head_radius=5e-324", "contact.rail_head_radius", "outside Kalker's table"),
+        ("contact.rail_head_radius=1e300", "contact.rail_head_radius", "outside Kalker's table"),
+        ("run.speed=5e-324", "run.speed", "at least 0.1 m/s"),
+    ],
+)
+def test_creep_values_outside_the_law_are_refused_naming_the_key(
+    tmp_path, capsys, override, key, problem
+):
+    """lateral = "creep" on the arch example: a rail crown radius that puts Hertz's ellipse outside
+    Kalker's table raised ValueError, and a vanishing speed leaked a RuntimeWarning (the creep
+    damping 2 f22 / V): both are now refused when the scenario is read, naming the key."""
+    refused(
+        capsys,
+        ARCH,
+        "run",
+        ARCH,
+        "--out",
+        tmp_path / "o",
+        "--set",
+        override,
+        "--set",
+        "run.duration=0.01",
+        key=key,
+        problem=problem,
+    )
+
+
+def test_a_singular_coupled_system_stops_the_run_with_one_line(tmp_path, capsys):
+    """vehicles.0.damping = 1e300 with the coupled solver: SuperLU's RuntimeError ("Factor is
+    exactly singular") escaped as a traceback at step 1 (the fuzzer); now one line, exit 1, and
+    nothing written."""
+    out = tmp_path / "o"
+    argv = ["run", YANG, "--out", out, "--solver", "coupled", "--set", "vehicles.0.damping=1e300"]
+    status, lines = run_cli(capsys, *argv)
+    assert status == 1, lines
+    failed = [line for line in lines if "run failed:" in line]
+    assert len(failed) == 1 and "singular" in failed[0], lines
+    assert not any(word in "\n".join(lines) for word in NUMPY_WORDS), lines
+    assert not out.exists()
