@@ -68,6 +68,7 @@ from railvbi.runner import (
     history_columns,
     make_summary,
     modal_reports,
+    model_error_of,
 )
 from railvbi.scenario import Scenario
 from railvbi.transport import Publisher, Transport
@@ -267,15 +268,22 @@ class InterfaceNode:
         sol_pub = t.publisher(k.solution)
         t_setup = time.perf_counter()
         sc = self.scenario
-        r_before, r_table = contact_rail(
-            sc.build_track(), self.train, sc.run["speed"], self.dt, self.n_steps
-        )
-        r0, rate, accel = initial_rail_rates(r_before, r_table, self.dt)
+        setup_error: ModelError | None = None
+        try:
+            with numerics(model_error_of(sc)):
+                r_before, r_table = contact_rail(
+                    sc.build_track(), self.train, sc.run["speed"], self.dt, self.n_steps
+                )
+                r0, rate, accel = initial_rail_rates(r_before, r_table, self.dt)
+        except ModelError as exc:  # raised once the participants have joined (below)
+            setup_error = exc
 
         self._join_phase(q)
         # the bridge's modes (summary.json), before anyone steps: a bridge without them is refused
         # (once the participants have joined, so that they hear the ABORT and stop at once)
         try:
+            if setup_error is not None:
+                raise setup_error
             with numerics(modes_error(sc)):
                 modal = modal_reports(sc)
         except ModelError as exc:

@@ -409,12 +409,12 @@ def run_embedded(
     """
     from railvbi.checks import preflight
     from railvbi.distributed import participant_count
-    from railvbi.runner import check_modes, check_output_dir
+    from railvbi.runner import check_models, check_output_dir
 
     sc = load_scenario(scenario_path, overrides)
     check_output_dir(out_dir)
     preflight(sc, force=force, strict=strict, warn=warn or warning_log(), out_dir=out_dir)
-    check_modes(sc)
+    check_models(sc)  # as the in-process run does before its first step
     timeouts = ["--join-timeout", str(join_timeout), "--step-timeout", str(step_timeout), "--quiet"]
     infra: list[tuple[str, list[str]]] = []
     if secure is not None:

@@ -176,8 +176,7 @@ class Participant:
         t.subscribe(k.solution, q, "solution")
         t.subscribe(k.control, q, "control")
         t.watch_tokens(k.alive("interface"), q, "alive")
-        self._join(q)
-        t.declare_token(k.alive(self.name))
+        self._join(q)  # declares our liveliness token
         pub = t.publisher(self.data_key)
         start, start_bytes = self._wait_start(q)
         init = self.initialize(start).to_bytes()
@@ -390,7 +389,13 @@ class Participant:
                     f"{self.role}: refused by the interface of run {self.run_id!r}: {reply.reason}"
                 )
             self.slot, self.name = reply.slot, reply.participant
-            self.setup(reply)
+            # the token first: if the models cannot be built, its loss tells the interface at once
+            self.transport.declare_token(self.keys.alive(self.name))
+            from railvbi.checks import numerics
+            from railvbi.runner import model_error_of
+
+            with numerics(model_error_of(self.scenario)):  # values the models cannot be built from
+                self.setup(reply)
             self.log(f"joined run {self.run_id} as {self.name}")
             pub.undeclare()
             return

@@ -390,17 +390,11 @@ def run_scenario(
     is checked by a :class:`~railvbi.checks.StateGuard`, so a result is always finite.
     ``guard=False`` runs unchecked (to study an instability, say).
     """
-    from railvbi.checks import ModelError, StateDiverged, StateGuard, numerics
+    from railvbi.checks import StateDiverged, StateGuard, numerics
 
     solver = solver or sc.solver
     step = 0
-
-    def model_error(problem: str) -> Exception:
-        from railvbi.checks import value_hint
-
-        return ModelError(
-            f"{sc.path}: the models cannot be built from these values: {problem}; {value_hint(sc)}"
-        )
+    model_error = model_error_of(sc)
 
     def step_error(problem: str) -> Exception:
         return StateDiverged(f"{sc.path}: step {step}: {problem}; likely cause: {likely()}", step)
@@ -551,13 +545,41 @@ def modal_reports(sc: Scenario, model=None) -> dict:
     return {"damping": damping_report(sc, model), "en1991": en1991_report(sc, model)}
 
 
-def check_modes(sc: Scenario) -> None:
-    """Refuse (:class:`~railvbi.checks.ModelError`) a scenario whose bridge has no computable modes,
-    before any process of a distributed run starts (each would find it itself, later)."""
-    from railvbi.checks import modes_error, numerics
+def model_error_of(sc: Scenario):
+    """The error for :func:`railvbi.checks.numerics` while the models of ``sc`` are built (a
+    :class:`~railvbi.checks.ModelError`, exit 2, naming the value to check)."""
 
-    with numerics(modes_error(sc)):
-        modal_reports(sc)
+    def model_error(problem: str) -> Exception:
+        from railvbi.checks import ModelError, value_hint
+
+        return ModelError(
+            f"{sc.path}: the models cannot be built from these values: {problem}; {value_hint(sc)}"
+        )
+
+    return model_error
+
+
+def check_models(sc: Scenario) -> None:
+    """Build what :func:`run_scenario` builds before its first step (the train, the bridge and its
+    solver, the rail under the contacts, the bridge's modes), under the same checks: raises
+    :class:`~railvbi.checks.ModelError` for values the models cannot be built from. A distributed
+    run does this once, before any of its processes starts."""
+    from railvbi.checks import numerics
+
+    with numerics(model_error_of(sc)):
+        train = sc.build_train()
+        sim = Simulation(
+            train,
+            sc.build_bridge(),
+            sc.integrator_params,
+            sc.run["speed"],
+            sc.build_track(),
+            [m.x for m in sc.monitors],
+            sc.n_steps(train),
+            sc.contact,
+        )
+        sim.initialize()
+        modal_reports(sc, sim.bridge.model)
 
 
 def make_summary(

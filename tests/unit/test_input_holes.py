@@ -247,7 +247,8 @@ def test_a_bridge_without_computable_modes_is_refused_before_the_run(
     """bridge.mass = 1e-300 or 5e-324 kg/m: LAPACK returns no eigenpairs (or fails), and the
     summary's modal reports, computed after the time loop, raised IndexError / LinAlgError
     tracebacks (the fuzzer found them). Now the modes are computed before the first step: one
-    line, exit 2, no output folder; a distributed run refuses before any process starts."""
+    line, exit 2, no output folder; a distributed run builds the models once, as the in-process
+    run does, and refuses before any process starts."""
     out = tmp_path / "o"
     stepped = []
     monkeypatch.setattr(runner, "make_stepper", lambda *a, **k: stepped.append(1) or None)
@@ -262,7 +263,7 @@ def test_a_bridge_without_computable_modes_is_refused_before_the_run(
         transport,
         "--set",
         f"bridge.mass={mass}",
-        key="modes" if transport == "zenoh" else "cannot be built",
+        key="cannot be built",  # a distributed run checks the models as the in-process one does
     )
     assert "eigen" in line or "positive definite" in line, line
     assert not stepped and not out.exists()
@@ -353,3 +354,37 @@ def test_a_singular_coupled_system_stops_the_run_with_one_line(tmp_path, capsys)
     assert len(failed) == 1 and "singular" in failed[0], lines
     assert not any(word in "\n".join(lines) for word in NUMPY_WORDS), lines
     assert not out.exists()
+
+
+def test_a_distributed_run_refuses_what_the_in_process_run_refuses(tmp_path, capsys):
+    """run.dt = 1e300: the in-process run refuses while building its models; the distributed
+    interface raised OverflowError (a traceback) from the rail rates. The embedded launcher now
+    builds the models once before any process starts (one line, exit 2, nothing written), and an
+    interface started on its own (compose, ``railvbi service``) reports the same ModelError once
+    the participants have joined, telling them (here on the in-memory bus)."""
+    from railvbi.checks import ModelError
+    from railvbi.distributed import run_in_memory
+    from railvbi.participant import Timeouts
+    from railvbi.scenario import load_scenario
+
+    lines = {}
+    for transport in ("inproc", "zenoh"):
+        out = tmp_path / transport
+        lines[transport] = refused(
+            capsys,
+            YANG,
+            "run",
+            YANG,
+            "--out",
+            out,
+            "--transport",
+            transport,
+            "--set",
+            "run.dt=1e300",
+            key="cannot be built",
+        )
+        assert not out.exists()
+    assert lines["inproc"] == lines["zenoh"]
+    sc = load_scenario(YANG, ["run.dt=1e300"])
+    with pytest.raises(ModelError, match="cannot be built"):
+        run_in_memory(sc, timeouts=Timeouts(join=60.0, step=60.0))
