@@ -278,7 +278,12 @@ class InterfaceNode:
         except ModelError as exc:  # raised once the participants have joined (below)
             setup_error = exc
 
-        self._join_phase(q)
+        try:
+            self._join_phase(q)
+        except RunFailed:
+            if setup_error is None:
+                raise
+            raise setup_error from None  # the participants failed on the same values: the cause
         # the bridge's modes (summary.json), before anyone steps: a bridge without them is refused
         # (once the participants have joined, so that they hear the ABORT and stop at once)
         try:
