@@ -385,7 +385,12 @@ def static_envelope(sc: Scenario) -> list[float]:
     np.add.at(Wm, (dofs, np.broadcast_to(np.arange(mon_x.size)[:, None], dofs.shape)), vals)
     Z = spla.splu(K).solve(Wm)  # K^-1 N_X^T: the influence line's nodal values
     L = sc.bridge_length
-    shifts = np.arange(0.0, L - x0.min() + STATIC_STEP, STATIC_STEP)  # first load on to last off
+    # shifts k STATIC_STEP from the first with a load on the bridge to the first with all off (the
+    # earlier ones add nothing; a train starting past the bridge has none)
+    span = L - x0.min() + STATIC_STEP
+    n_shift = math.ceil(span / STATIC_STEP) if span > 0 else 0
+    first = min(int(max(0.0, -x0.max()) // STATIC_STEP), n_shift)
+    shifts = np.arange(first, n_shift) * STATIC_STEP
     out = np.zeros(mon_x.size)
     block = max(1, 200000 // max(1, x0.size))
     for s0 in range(0, shifts.size, block):
@@ -492,11 +497,21 @@ def _read_log(path: Path) -> dict[str, dict]:
     return done
 
 
+FAST_STEP_S = 2e-6  # [s] per step of the fast engine, on the high side (0.65 us measured, 3 modes)
+
+
 def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> None:
     """The checks of a run (:func:`railvbi.checks.preflight`) on each train's slowest and
     fastest analysis; each warning once. The fast engine is checked for plausibility only (the
     work estimate is the step engine's)."""
-    from railvbi.checks import Implausible, plausibility, preflight
+    from railvbi.checks import (
+        DEFAULT_LIMITS,
+        Implausible,
+        WorkRefused,
+        estimate_work,
+        plausibility,
+        preflight,
+    )
 
     seen: set[str] = set()
 
@@ -511,6 +526,18 @@ def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> Non
             sc = analysis_scenario(ctx0, Analysis(0, t, v))
             if engine == "fast":
                 fast_applicable(sc)
+                steps = estimate_work(sc).steps  # the fast engine's time is its steps'
+                seconds = steps * FAST_STEP_S
+                if not math.isfinite(steps) or (seconds > DEFAULT_LIMITS.max_seconds and not force):
+                    what = (
+                        f"{steps:.3g} steps, about {seconds / 3600:.3g} h with the fast engine"
+                        if math.isfinite(steps)
+                        else "the duration is not a finite number of time steps"
+                    )
+                    raise WorkRefused(
+                        f"{sc.path}: analysis {t} at {v:g} km/h refused: {what}"
+                        + (" (--force runs it anyway)" if math.isfinite(steps) else "")
+                    )
                 findings = plausibility(sc)
                 if strict and findings:
                     raise Implausible(f"{sc.path}: {findings[0]} [--strict]")

@@ -388,3 +388,29 @@ def test_a_distributed_run_refuses_what_the_in_process_run_refuses(tmp_path, cap
     sc = load_scenario(YANG, ["run.dt=1e300"])
     with pytest.raises(ModelError, match="cannot be built"):
         run_in_memory(sc, timeouts=Timeouts(join=60.0, step=60.0))
+
+
+@pytest.mark.parametrize(
+    "position,engine,status,problem",
+    [
+        ("1e300", "step", 0, ""),  # starts past the bridge: a zero response, no traceback
+        ("-1e12", "fast", 2, "with the fast engine"),
+        ("-1e300", "fast", 2, "not a finite number of time steps"),
+    ],
+)
+def test_a_sweep_with_a_train_far_from_the_bridge(tmp_path, capsys, position, engine, status, problem):
+    """train.position = 1e300 made the static companion ask numpy for an arange of 1e302 values
+    (ValueError traceback): it now covers only the shifts with a load on the bridge (the same
+    values as before: tests/verification/test_sweep_hslm.py). With the fast engine, whose
+    checks were plausibility only, a train 1e12 m before the bridge (1.8e13 steps) was run for
+    hours: it is refused unless --force, and one 1e300 m away always."""
+    hslm = SCENARIOS / "hslm-20m-simply-supported.toml"
+    argv = ["sweep", hslm, "--out", tmp_path / "sw", "--trains", "HSLM-A1", "--speeds", "200"]
+    argv += ["--engine", engine, "--set", f"train.position={position}"]
+    got, lines = run_cli(capsys, *argv)
+    assert got == status, lines
+    errors = [line for line in lines if "error:" in line]
+    if status:
+        assert len(errors) == 1 and problem in errors[0], lines
+    else:
+        assert not errors and (tmp_path / "sw" / "envelopes.json").is_file(), lines

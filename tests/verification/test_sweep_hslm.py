@@ -75,3 +75,27 @@ def test_hslm_a1_resonance_speed_is_f1_times_d(sweep):
     assert abs(peak["speed_kmh"] - v_res) <= 5.0
     listed = [r["speed_kmh"] for r in sweep.meta["resonances"]["HSLM-A1"] if r["order"] == 1]
     assert listed == [pytest.approx(v_res, rel=1e-5)]
+
+
+def static_midspan_influence(x: np.ndarray) -> np.ndarray:
+    """Midspan deflection [m] of the simply supported beam under a unit load at x (Euler-Bernoulli
+    closed form, symmetric about midspan; zero off the span): x (3 L^2 - 4 x^2) / (48 EI)."""
+    xi = np.where(x <= L / 2, x, L - x)
+    eta = xi * (3 * L**2 - 4 * xi**2) / (48 * EI)
+    return np.where((x >= 0) & (x <= L), eta, 0.0)
+
+
+@pytest.mark.slow
+def test_hslm_a1_static_companion_matches_the_influence_line(sweep):
+    """``uz_stat@10.0`` (the train's axle loads standing still at every position 0.01 m apart)
+    equals the largest midspan deflection of the closed-form influence line over every position
+    of HSLM-A1, within 1e-5 (the 0.01 m grid; Hermite beam elements give exact nodal deflections
+    under point loads). The same value at every speed."""
+    comp = trainsets.composition("HSLM-A1")
+    offsets, loads = np.array(comp.axle_offsets), np.array(comp.axle_loads)
+    shifts = np.arange(0.0, L + offsets.max() + 0.01, 0.001)  # the first axle's position
+    u = np.array([(loads * static_midspan_influence(s - offsets)).sum() for s in shifts])
+    expected = np.abs(u).max()
+    values = {row["uz_stat@10.0"] for row in sweep.rows}
+    assert len(values) == 1
+    assert values.pop() == pytest.approx(expected, rel=1e-5)
