@@ -226,6 +226,14 @@ def fast_engine(sc: Scenario) -> Response:
         sc.n_steps(train),
         [m.x for m in sc.monitors],
     )
+    if not (np.isfinite(r.u).all() and np.isfinite(r.a).all()):  # (extreme values: EI = 1e300)
+        from railvbi.checks import StateDiverged, value_hint
+
+        raise StateDiverged(
+            f"{sc.path}: the fast engine's response is not finite; {value_hint(sc)} "
+            "(--engine step steps it under the run's checks)",
+            0,
+        )
     return Response(r.t, r.u, r.a)
 
 

@@ -394,6 +394,7 @@ def test_a_distributed_run_refuses_what_the_in_process_run_refuses(tmp_path, cap
     "position,engine,status,problem",
     [
         ("1e300", "step", 0, ""),  # starts past the bridge: a zero response, no traceback
+        ("1e300", "fast", 0, ""),  # and no RuntimeWarning from an int64 cast of 1e301 steps
         ("-1e12", "fast", 2, "with the fast engine"),
         ("-1e300", "fast", 2, "not a finite number of time steps"),
     ],
@@ -414,3 +415,17 @@ def test_a_sweep_with_a_train_far_from_the_bridge(tmp_path, capsys, position, en
         assert len(errors) == 1 and problem in errors[0], lines
     else:
         assert not errors and (tmp_path / "sw" / "envelopes.json").is_file(), lines
+
+
+@pytest.mark.parametrize("override", ["run.dt=1e300", "bridge.EI=1e300"])
+def test_a_fast_sweep_whose_response_is_not_finite_fails_with_one_line(tmp_path, capsys, override):
+    """The fast moving-force engine wrote NaN peaks to envelopes.csv (exit 0) for a 1e300 s step
+    or a 1e300 N m^2 beam: its response is checked, and the sweep fails with one line (exit 1)
+    and no envelopes."""
+    hslm = SCENARIOS / "hslm-20m-simply-supported.toml"
+    out = tmp_path / "sw"
+    argv = ["sweep", hslm, "--out", out, "--trains", "HSLM-A1", "--speeds", "200", "--engine", "fast"]
+    status, lines = run_cli(capsys, *argv, "--set", override)
+    failed = [line for line in lines if "run failed:" in line]
+    assert status == 1 and len(failed) == 1 and "not finite" in failed[0], lines
+    assert not (out / "envelopes.csv").exists()

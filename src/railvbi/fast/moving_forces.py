@@ -185,8 +185,9 @@ def modal_forces(basis: ModalBasis, x0, P, speed: float, dt: float, n_steps: int
     L, vh = basis.length, speed * dt
     F = np.zeros((n_steps + 1, basis.n_modes))
     # steps each axle can be on the bridge (one step of margin; the exact test is below)
-    lo = np.clip(np.floor(-x0 / vh).astype(np.int64) - 1, 0, n_steps + 1)
-    hi = np.clip(np.ceil((L - x0) / vh).astype(np.int64) + 2, 0, n_steps + 1)
+    # (clipped before the cast: a train 1e300 m away has no int64 step)
+    lo = np.clip(np.floor(-x0 / vh) - 1, 0, n_steps + 1).astype(np.int64)
+    hi = np.clip(np.ceil((L - x0) / vh) + 2, 0, n_steps + 1).astype(np.int64)
     count = np.maximum(hi - lo, 0)
     if not count.sum():
         return F
