@@ -409,16 +409,7 @@ def run_scenario(
         train = sc.build_train()
         n_steps = sc.n_steps(train)
         t_setup = time.perf_counter()
-        sim = Simulation(
-            train,
-            sc.build_bridge(),
-            sc.integrator_params,
-            sc.run["speed"],
-            sc.build_track(),
-            [m.x for m in sc.monitors],
-            n_steps,
-            sc.contact,
-        )
+        sim = build_simulation(sc, train, n_steps)
         static = sim.initialize()
         modal = modal_reports(sc, sim.bridge.model)  # a bridge without modes: refused here
         stepper, obj = make_stepper(sim, solver, sc)
@@ -545,6 +536,21 @@ def modal_reports(sc: Scenario, model=None) -> dict:
     return {"damping": damping_report(sc, model), "en1991": en1991_report(sc, model)}
 
 
+def build_simulation(sc: Scenario, train, n_steps: int) -> Simulation:
+    """The in-process :class:`Simulation` of ``sc`` for ``train`` (``sc.build_train()``) over
+    ``n_steps`` steps: its bridge, track, monitors and contact law."""
+    return Simulation(
+        train,
+        sc.build_bridge(),
+        sc.integrator_params,
+        sc.run["speed"],
+        sc.build_track(),
+        [m.x for m in sc.monitors],
+        n_steps,
+        sc.contact,
+    )
+
+
 def model_error_of(sc: Scenario):
     """The error for :func:`railvbi.checks.numerics` while the models of ``sc`` are built (a
     :class:`~railvbi.checks.ModelError`, exit 2, naming the value to check)."""
@@ -568,16 +574,7 @@ def check_models(sc: Scenario) -> None:
 
     with numerics(model_error_of(sc)):
         train = sc.build_train()
-        sim = Simulation(
-            train,
-            sc.build_bridge(),
-            sc.integrator_params,
-            sc.run["speed"],
-            sc.build_track(),
-            [m.x for m in sc.monitors],
-            sc.n_steps(train),
-            sc.contact,
-        )
+        sim = build_simulation(sc, train, sc.n_steps(train))
         sim.initialize()
         modal_reports(sc, sim.bridge.model)
 
