@@ -507,6 +507,30 @@ def _read_log(path: Path) -> dict[str, dict]:
 
 FAST_STEP_S = 2e-6  # [s] per step of the fast engine, on the high side (0.65 us measured, 3 modes)
 
+MIN_CROSSING_STEPS = 10  # time steps of one load's crossing of the bridge, at the fastest speed
+
+
+def check_resolution(sc: Scenario, speeds, cutoff: float) -> None:
+    """Refuse a sweep whose analyses cannot give the peaks it tabulates (SweepError): a step
+    that samples the deck below twice the EN cut-off (the peaks "up to the cut-off" are not in
+    the response), or a crossing of fewer than MIN_CROSSING_STEPS steps at the fastest speed
+    (1e300 km/h, a 1e300 s step: zero peaks and an az_check "pass" that mean nothing)."""
+    dt, L = sc.run["dt"], sc.bridge_length
+    if not dt <= 0.5 / cutoff:
+        raise SweepError(
+            f"{sc.path}: run.dt = {dt:g} s samples the deck at {1.0 / dt:.4g} Hz, below twice the "
+            f"EN cut-off of the deck acceleration ({cutoff:.4g} Hz): the peaks up to the cut-off "
+            f"are not in its response; use dt <= {0.5 / cutoff:.3g} s"
+        )
+    v = max(speeds) * KMH
+    steps = L / (v * dt)
+    if not steps >= MIN_CROSSING_STEPS:
+        raise SweepError(
+            f"{sc.path}: at {max(speeds):g} km/h a load crosses the {L:g} m bridge in {steps:.3g} "
+            f"steps of {dt:g} s (fewer than {MIN_CROSSING_STEPS}): no peak to take; use dt <= "
+            f"{L / (v * MIN_CROSSING_STEPS):.3g} s"
+        )
+
 
 def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> None:
     """The checks of a run (:func:`railvbi.checks.preflight`) on each train's slowest and
@@ -532,6 +556,13 @@ def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> Non
     for t in trains:
         for v in sorted({min(speeds), max(speeds)}):
             sc = analysis_scenario(ctx0, Analysis(0, t, v))
+            x0 = min(float(tv.contact_x0.min()) for tv in sc.build_train().vehicles)
+            if not x0 < sc.bridge_length:  # the run lasts until the last axle has left the bridge
+                raise SweepError(
+                    f"{sc.path}: analysis {t} refused: every axle starts past the end of the bridge "
+                    f"(the rearmost at x = {x0:g} m >= {sc.bridge_length:g} m; train.position): no "
+                    "load crosses it, so its peaks and EN check would mean nothing"
+                )
             if engine == "fast":
                 fast_applicable(sc)
                 steps = estimate_work(sc).steps  # the fast engine's time is its steps'
@@ -599,7 +630,8 @@ def run_sweep(
         raise SweepError(f"--engine: unknown engine {engine!r} (expected: {', '.join(ENGINES)})")
     if jobs < 1:
         raise SweepError(f"--jobs: must be >= 1 (got {jobs})")
-    speeds = tuple(speeds)
+    trains = tuple(dict.fromkeys(trains))  # a train or speed given twice is analysed once
+    speeds = tuple(dict.fromkeys(speeds))
     if not speeds:
         raise SweepError("--speeds: at least one speed")
     path = Path(scenario_path)
@@ -624,6 +656,7 @@ def run_sweep(
     with numerics(modes_error(base)):  # the bridge's modes and the static companion: before any analysis
         freqs = bridge_frequencies(base, 3)
         cutoff = en1991.acceleration_cutoff(freqs)
+        check_resolution(base, speeds, cutoff)
         static = {t: static_envelope(sc) for t, sc in firsts.items()}
     track_form = base.bridge.get("track_form", "ballasted")
     limit = en1991.DECK_ACCELERATION_LIMITS[track_form]

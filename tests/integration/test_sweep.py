@@ -167,9 +167,10 @@ def test_bad_sweep_input_exits_2_with_one_line(scenario, tmp_path, capsys, args,
 def test_sweep_runs_the_checks_of_a_run_first(scenario, tmp_path, capsys, engine):
     """The checks before a run apply to a sweep: a step too coarse for the element length at
     the fastest speed is warned of once (the sweep runs), and with --strict it is an error
-    (exit 2, one line) before anything is written."""
+    (exit 2, one line) before anything is written. (0.35 m per step over 0.25 m elements; a
+    step that cannot resolve the peaks at all is refused: tests/unit/test_input_holes.py.)"""
     base = ["sweep", str(scenario), "--trains", "HSLM-A1", "--speeds", "150,250"]
-    base += ["--engine", engine, "--set", "run.dt=0.05"]
+    base += ["--engine", engine, "--set", "run.dt=0.005", "--set", "bridge.elements_per_span=60"]
     assert main([*base, "--out", str(tmp_path / "warned")]) == 0
     err = capsys.readouterr().err
     coarse = [line for line in err.splitlines() if "run.dt:" in line and "per step" in line]

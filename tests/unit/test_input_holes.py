@@ -5,6 +5,7 @@ never a numpy internal or a RuntimeWarning in the message, never a silently trun
 from __future__ import annotations
 
 import copy
+import json
 import tomllib
 import warnings
 
@@ -393,8 +394,12 @@ def test_a_distributed_run_refuses_what_the_in_process_run_refuses(tmp_path, cap
 @pytest.mark.parametrize(
     "position,engine,status,problem",
     [
-        ("1e300", "step", 0, ""),  # starts past the bridge: a zero response, no traceback
-        ("1e300", "fast", 0, ""),  # and no RuntimeWarning from an int64 cast of 1e301 steps
+        # every axle starts past the bridge: no traceback, no RuntimeWarning from an int64 cast
+        # of 1e301 steps, and no zero response with an EN verdict "pass" either: refused
+        ("1e300", "step", 2, "every axle starts past the end of the bridge"),
+        ("1e300", "fast", 2, "every axle starts past the end of the bridge"),
+        ("100", "step", 0, ""),  # the front axles past the bridge, the others cross it
+        ("100", "fast", 2, "a load is on the bridge at t = 0"),  # the fast engine's limit
         ("-1e12", "fast", 2, "with the fast engine"),
         ("-1e300", "fast", 2, "not a finite number of time steps"),
     ],
@@ -417,15 +422,61 @@ def test_a_sweep_with_a_train_far_from_the_bridge(tmp_path, capsys, position, en
         assert not errors and (tmp_path / "sw" / "envelopes.json").is_file(), lines
 
 
-@pytest.mark.parametrize("override", ["run.dt=1e300", "bridge.EI=1e300"])
-def test_a_fast_sweep_whose_response_is_not_finite_fails_with_one_line(tmp_path, capsys, override):
-    """The fast moving-force engine wrote NaN peaks to envelopes.csv (exit 0) for a 1e300 s step
-    or a 1e300 N m^2 beam: its response is checked, and the sweep fails with one line (exit 1)
-    and no envelopes."""
+@pytest.mark.parametrize("engine", ["step", "fast"])
+@pytest.mark.parametrize(
+    "speeds, override, problem",
+    [
+        ("1e300", "", "a load crosses the 20 m bridge in 7.2e-296 steps"),
+        ("200", "run.dt=1e300", "below twice the EN cut-off"),
+        ("200", "run.dt=0.02", "samples the deck at 50 Hz, below twice the EN cut-off"),
+        ("200", "bridge.EI=1e300", "below twice the EN cut-off"),  # f3 = 2.9e146 Hz
+        ("120:420:5,1e4", "", "at 10000 km/h a load crosses the 20 m bridge in 7.2 steps"),
+    ],
+)
+def test_a_sweep_that_cannot_resolve_its_peaks_is_refused(
+    tmp_path, capsys, engine, speeds, override, problem
+):
+    """--speeds 1e300 ran with warnings and wrote a row of zero peaks with az_check "pass"
+    (exit 0): no step has a load on the bridge. So did a 1e300 s step, and a 0.02 s step gave
+    peaks of a response sampled at 50 Hz checked "up to 30 Hz". A sweep refuses both (exit 2,
+    one line, no table) and names the step that would do: at least 10 steps per crossing at
+    the fastest speed, and sampling at twice the EN cut-off or more."""
     hslm = SCENARIOS / "hslm-20m-simply-supported.toml"
     out = tmp_path / "sw"
-    argv = ["sweep", hslm, "--out", out, "--trains", "HSLM-A1", "--speeds", "200", "--engine", "fast"]
-    status, lines = run_cli(capsys, *argv, "--set", override)
-    failed = [line for line in lines if "run failed:" in line]
-    assert status == 1 and len(failed) == 1 and "not finite" in failed[0], lines
+    argv = ["sweep", hslm, "--out", out, "--trains", "HSLM-A1", "--speeds", speeds, "--engine", engine]
+    status, lines = run_cli(capsys, *argv, *(["--set", override] if override else []))
+    errors = [line for line in lines if "error:" in line]
+    assert status == 2 and len(errors) == 1, lines
+    assert problem in errors[0] and "use dt <=" in errors[0], lines
     assert not (out / "envelopes.csv").exists()
+
+
+def test_a_train_or_speed_given_twice_is_analysed_once(tmp_path, capsys):
+    """--trains HSLM-A1,HSLM-A1 ran each analysis twice and wrote every row twice: a train is
+    analysed once, in the order first given (speeds were already sorted, duplicates removed)."""
+    hslm = SCENARIOS / "hslm-20m-simply-supported.toml"
+    out = tmp_path / "sw"
+    argv = ["sweep", hslm, "--out", out, "--trains", "HSLM-A2,HSLM-A1,HSLM-A2", "--speeds"]
+    status, lines = run_cli(capsys, *argv, "300,250,300", "--engine", "fast")
+    assert status == 0, lines
+    rows = json.loads((out / "envelopes.json").read_text())["rows"]
+    assert [(r["train"], r["speed_kmh"]) for r in rows] == [
+        ("HSLM-A2", 250.0),
+        ("HSLM-A2", 300.0),
+        ("HSLM-A1", 250.0),
+        ("HSLM-A1", 300.0),
+    ]
+
+
+def test_the_fast_engine_refuses_a_response_that_is_not_finite():
+    """The fast moving-force engine wrote NaN peaks to envelopes.csv (exit 0) for a 1e300 s step
+    or a 1e300 N m^2 beam: its response is checked (StateDiverged: the sweep fails with one
+    line, exit 1). Through the CLI both are now refused before (the test above: their cut-off
+    or step cannot resolve the peaks); the engine keeps its own check."""
+    from railvbi import sweep
+    from railvbi.checks import StateDiverged
+    from railvbi.scenario import load_scenario
+
+    sc = load_scenario(SCENARIOS / "hslm-20m-simply-supported.toml", ["bridge.EI=1e300"])
+    with pytest.raises(StateDiverged, match="response is not finite"):
+        sweep.fast_engine(sc)
