@@ -226,7 +226,9 @@ def hslm_a_axles(name: str) -> tuple[float, ...]:
 
 def hslm_b_parameters(span: float) -> tuple[int, float]:
     """(N, d [m]) of HSLM-B for span ``span`` [m] (module docstring; unconfirmed)."""
-    if not 0.0 < span < HSLM_B_MAX_SPAN:
+    if not 0.0 < span:  # (NaN too)
+        raise TrainError("train.span", f"must be a span length > 0 m (got {span:g})")
+    if not span < HSLM_B_MAX_SPAN:
         raise TrainError(
             "train.span",
             f"HSLM-B is for spans below {HSLM_B_MAX_SPAN:g} m (got {span:g} m); use HSLM-A",

@@ -85,6 +85,9 @@ def test_hslm_b_from_the_span_hits_the_tabulated_points():
         assert comp.n_axles == N and comp.axle_offsets[1] == pytest.approx(d)
     with pytest.raises(trainsets.TrainError, match="below 7"):
         trainsets.composition("HSLM-B", span=8.0)
+    for bad in (0.0, -1.0, float("nan")):  # said "for spans below 7 m (got 0 m)"
+        with pytest.raises(trainsets.TrainError, match="must be a span length > 0 m"):
+            trainsets.composition("HSLM-B", span=bad)
 
 
 def test_ice3_eight_car_set_layout():
