@@ -293,3 +293,65 @@ def test_failed_iterative_run_leaves_no_results(tmp_path, capsys):
     assert code == 1
     assert "no convergence" in capsys.readouterr().err
     assert not (out / "summary.json").exists() and not (out / "histories.csv").exists()
+
+
+WAIT_OPTIONS = {
+    "run-step": ["run", "{s}", "--out", "{out}", "--transport", "zenoh", "--step-timeout"],
+    "run-join": ["run", "{s}", "--out", "{out}", "--transport", "zenoh", "--join-timeout"],
+    "service-step": ["service", "interface", "--scenario", "{s}", "--out", "{out}", "--step-timeout"],
+    "service-join": ["service", "vehicle", "--scenario", "{s}", "--join-timeout"],
+    "compose": ["compose", "env", "{s}", "--step-timeout"],
+    "sweep": [
+        "sweep",
+        "{s}",
+        "--out",
+        "{out}",
+        "--trains",
+        "HSLM-A1",
+        "--speeds",
+        "200",
+        "--analysis-timeout",
+    ],
+    "republish": ["replay", "{out}/run.mcap", "--republish", "--wait-subscribers"],
+}
+WAIT_CASES = [
+    pytest.param(argv, value, id=f"{name}-{value}")
+    for name, argv in WAIT_OPTIONS.items()
+    for value in ["inf", "1e300", "nan", "0", "-1", "abc"]
+    if not (name == "republish" and value == "0")  # 0 s: do not wait for subscribers (valid)
+]
+
+
+@pytest.mark.parametrize("argv, value", WAIT_CASES)
+def test_a_wait_bound_must_be_finite_seconds(tmp_path, capsys, argv, value):
+    """--step-timeout inf reached the distributed run and killed a participant with an
+    OverflowError traceback (monotonic() + inf past time_t); nan or 1e300 bounded nothing, and
+    --wait-subscribers inf or nan waited forever. Every wait bound is now seconds, finite, > 0
+    (>= 0 for the optional wait) and at most a week: exit 2 with one usage line, before anything
+    starts or is written."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(GOOD)
+    out = tmp_path / "out"
+    args = [a.format(s=scenario, out=out) for a in argv] + [value]
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and f"got '{value}'" in err.splitlines()[-1], err
+    assert not out.exists()
+
+
+def test_a_republish_that_would_take_more_than_a_week_is_refused():
+    """--rate 1e-300 died of an OverflowError traceback in time.sleep(1e297): a paced republish
+    is bounded to a week, before any session is opened."""
+    from types import SimpleNamespace
+
+    from railvbi.replay.republish import ReplayError, republish
+
+    log = SimpleNamespace(
+        messages=[SimpleNamespace(log_time_ns=0), SimpleNamespace(log_time_ns=2 * 10**9)]
+    )
+    with pytest.raises(ReplayError, match="would take 2e\\+300 s to republish"):
+        republish(log, rate=1e-300)  # type: ignore[arg-type]
+    with pytest.raises(ReplayError, match="--wait-subscribers must be 0 to"):
+        republish(log, wait_subscribers=float("nan"))  # type: ignore[arg-type]

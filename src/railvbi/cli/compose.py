@@ -10,6 +10,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from railvbi.cli.common import timeout_seconds
+
 
 def add_parser(subparsers) -> None:
     """The ``compose`` subcommand (verbs ``env`` and ``up``) and its options."""
@@ -32,8 +34,8 @@ def add_parser(subparsers) -> None:
         p.add_argument("scenario", help="scenario file (TOML); its folder is mounted at /app/scenarios")
         p.add_argument("--out", default="out", help="output folder (default ./out)")
         p.add_argument("--run-id", default="compose", help="run id (default compose)")
-        p.add_argument("--join-timeout", type=float, default=60.0, help="[s] (default 60)")
-        p.add_argument("--step-timeout", type=float, default=10.0, help="[s] (default 10)")
+        p.add_argument("--join-timeout", type=timeout_seconds, default=60.0, help="[s] (default 60)")
+        p.add_argument("--step-timeout", type=timeout_seconds, default=10.0, help="[s] (default 10)")
         p.add_argument("--image", default=DEFAULT_IMAGE, help=f"image (default {DEFAULT_IMAGE})")
         p.add_argument(
             "--insecure",

@@ -9,6 +9,7 @@ import sys
 import threading
 from typing import Any
 
+from railvbi.cli.common import wait_seconds
 from railvbi.cli.zenoh_options import add_zenoh_arguments
 
 
@@ -42,7 +43,7 @@ def add_parser(sub) -> None:
     rp.add_argument("--prefix", help="republish: replaces railvbi/<run> in every key")
     rp.add_argument(
         "--wait-subscribers",
-        type=float,
+        type=wait_seconds,
         default=1.0,
         metavar="SECONDS",
         help="republish: wait this long for subscribers first (default 1)",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from railvbi.cli.common import add_check_arguments, print_warning
+from railvbi.cli.common import add_check_arguments, print_warning, timeout_seconds
 from railvbi.errors import InputError
 
 SOLVERS = ("llm", "coupled", "iterative")  # railvbi.scenario.SOLVERS (a test keeps them equal)
@@ -45,8 +45,8 @@ def add_parser(sub) -> None:
         help="zenoh: the folder of `railvbi certs` for this scenario: a router with access "
         "control and every process authenticated (default: open, on loopback)",
     )
-    r.add_argument("--join-timeout", type=float, default=60.0, help="zenoh: [s] (default 60)")
-    r.add_argument("--step-timeout", type=float, default=10.0, help="zenoh: [s] (default 10)")
+    r.add_argument("--join-timeout", type=timeout_seconds, default=60.0, help="zenoh: [s] (default 60)")
+    r.add_argument("--step-timeout", type=timeout_seconds, default=10.0, help="zenoh: [s] (default 10)")
     r.set_defaults(func=run)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from railvbi.cli.common import add_check_arguments
+from railvbi.cli.common import add_check_arguments, timeout_seconds
 from railvbi.cli.zenoh_options import add_zenoh_arguments
 
 
@@ -22,8 +22,8 @@ def add_parser(sub) -> None:
         help="this process's identity folder of `railvbi certs` (e.g. certs/vehicle0, "
         "certs/router): TLS and/or user/password; the run id, name and slot come from it",
     )
-    p.add_argument("--join-timeout", type=float, default=60.0, help="[s] (default 60)")
-    p.add_argument("--step-timeout", type=float, default=10.0, help="[s] (default 10)")
+    p.add_argument("--join-timeout", type=timeout_seconds, default=60.0, help="[s] (default 60)")
+    p.add_argument("--step-timeout", type=timeout_seconds, default=10.0, help="[s] (default 10)")
     p.add_argument(
         "--slot",
         type=int,

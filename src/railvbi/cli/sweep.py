@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import sys
 
-from railvbi.cli.common import add_check_arguments, print_warning
+from railvbi.cli.common import add_check_arguments, print_warning, timeout_seconds
 from railvbi.errors import InputError
 
 
@@ -48,7 +48,7 @@ def add_parser(sub) -> None:
     s.add_argument("--restart", action="store_true", help="discard the folder's finished analyses first")
     s.add_argument(
         "--analysis-timeout",
-        type=float,
+        type=timeout_seconds,
         default=3600.0,
         help="[s] give up when no analysis finishes for this long (default 3600)",
     )

@@ -29,6 +29,9 @@ def _check_prefix(prefix: str) -> None:
         )
 
 
+MAX_PACED_S = 7 * 86400.0  # [s] the longest paced republish (and wait for subscribers)
+
+
 def republish(
     log: RunLog,
     *,
@@ -73,6 +76,15 @@ def republish(
 
     if not rate > 0:
         raise ReplayError(f"--rate must be > 0 or max (got {rate})")
+    if not 0.0 <= wait_subscribers <= MAX_PACED_S:  # (NaN too: a wait that never ends)
+        raise ReplayError(f"--wait-subscribers must be 0 to {MAX_PACED_S:g} s (got {wait_subscribers})")
+    if log.messages and math.isfinite(rate):
+        span = (log.messages[-1].log_time_ns - log.messages[0].log_time_ns) / 1e9
+        if not span / rate <= MAX_PACED_S:  # --rate 1e-300: time.sleep(1e297) overflowed
+            raise ReplayError(
+                f"--rate {rate:g}: the {span:g} s of the log would take {span / rate:.3g} s to "
+                f"republish, more than {MAX_PACED_S:g} s (a week)"
+            )
     if prefix is not None:
         _check_prefix(prefix)
     try:
