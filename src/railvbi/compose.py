@@ -60,6 +60,13 @@ IDENTITY = "/run/railvbi/identity"  # the entrypoint's copy of it (tmpfs), for -
 ROUTER_HOSTS = ("router", "localhost", "127.0.0.1")  # the router certificate's names
 DEFAULT_IMAGE = "railvbi:latest"
 RUN_STATUSES = (0, 1, 2, 130)
+# Docker's image reference (distribution/reference): [HOST[:PORT]/]path[:TAG][@DIGEST], path
+# components lowercase alphanumerics joined by . _ __ or -
+_COMPONENT = r"[a-z0-9]+(?:(?:[._]|__|-+)[a-z0-9]+)*"
+IMAGE_REFERENCE = re.compile(
+    rf"(?:[A-Za-z0-9.-]+(?::[0-9]+)?/)?{_COMPONENT}(?:/{_COMPONENT})*"
+    r"(?::[A-Za-z0-9_][A-Za-z0-9_.-]{0,127})?(?:@sha256:[0-9a-f]{64})?"
+)
 CONTAINER_SCENARIOS = "scenarios"  # relative to the image's WORKDIR /app
 
 
@@ -135,6 +142,11 @@ def compose_env(settings: RunSettings) -> dict[str, str]:
     for name in ("join_timeout", "step_timeout"):
         if not getattr(settings, name) > 0:
             raise ComposeError(f"--{name.replace('_', '-')} must be > 0")
+    if not IMAGE_REFERENCE.fullmatch(settings.image):
+        raise ComposeError(
+            f"--image {settings.image!r}: not an image reference (NAME[:TAG] with a lowercase "
+            "name, e.g. railvbi:latest)"
+        )
     return {
         "SCENARIO": f"{CONTAINER_SCENARIOS}/{path.name}",
         "SCENARIOS_DIR": str(path.resolve().parent),

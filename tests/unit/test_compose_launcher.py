@@ -68,11 +68,23 @@ def test_compose_env_follows_from_the_scenario(tmp_path):
         (RunSettings(SCENARIOS / "nope.toml", ROOT / "out"), "no such scenario file"),
         (RunSettings(TRAIN, ROOT / "out", run_id="a b"), "--run-id"),
         (RunSettings(TRAIN, ROOT / "out", step_timeout=0), "--step-timeout must be > 0"),
+        # an empty or uppercase image went as far as "image  not found: build it first
+        # (`docker build -t  .`)"
+        (RunSettings(TRAIN, ROOT / "out", image=""), "--image '': not an image reference"),
+        (RunSettings(TRAIN, ROOT / "out", image="Railvbi:latest"), "not an image reference"),
+        (RunSettings(TRAIN, ROOT / "out", image="railvbi:"), "not an image reference"),
     ],
 )
 def test_compose_env_rejects_bad_settings(settings, problem):
     with pytest.raises(ComposeError, match=problem):
         compose_env(settings)
+
+
+@pytest.mark.parametrize(
+    "image", ["railvbi:latest", "railvbi-base:bookworm", "localhost:5000/team/railvbi:0.2.0", "a__b.c"]
+)
+def test_compose_env_takes_image_references(tmp_path, image):
+    assert compose_env(RunSettings(TRAIN, tmp_path, image=image))["IMAGE"] == image
 
 
 def test_prepare_run_secure_by_default_and_insecure_only_when_asked(tmp_path):
