@@ -48,6 +48,7 @@ import datetime
 import ipaddress
 import json
 import os
+import re
 import secrets
 import shutil
 import tempfile
@@ -113,7 +114,7 @@ def issue(
     if not hosts:
         raise CertsError("--router-host: at least one host name or address")
     for h in hosts:
-        if not h or any(c in h for c in " /*:,") and not _is_ip(h):
+        if not (_is_ip(h) or _is_host_name(h)):
             raise CertsError(f"--router-host {h!r}: not a host name or IP address")
     names = list(participants) + ([OBSERVER] if observer else [])
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -132,6 +133,16 @@ def issue(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+_LABEL = re.compile(r"(?!-)[A-Za-z0-9_-]{1,63}(?<!-)")  # (an underscore: compose service names)
+
+
+def _is_host_name(h: str) -> bool:
+    """A DNS name (RFC 1123: labels of 1-63 letters, digits and inner hyphens, 253 in all; a
+    trailing dot allowed)."""
+    labels = h[:-1].split(".") if h.endswith(".") else h.split(".")
+    return 0 < len(h) <= 253 and all(_LABEL.fullmatch(label) for label in labels)
 
 
 def _is_ip(text: str) -> bool:

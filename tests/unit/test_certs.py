@@ -169,6 +169,12 @@ def test_password_identities(tmp_path):
         (dict(auth="kerberos"), "--auth"),
         (dict(days=0), "--days"),
         (dict(router_hosts=["bad host"]), "--router-host"),
+        # no DNS name: a 64-letter label, 304 characters, empty labels, edge hyphens (accepted
+        # into the certificate before: no client could ever have matched it)
+        (dict(router_hosts=["a" * 64]), "not a host name"),
+        (dict(router_hosts=[".".join(["a" * 60] * 5)]), "not a host name"),
+        (dict(router_hosts=["a..b"]), "not a host name"),
+        (dict(router_hosts=["x.-y"]), "not a host name"),
     ],
 )
 def test_bad_options_are_refused(tmp_path, kwargs, problem):
