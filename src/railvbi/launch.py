@@ -152,6 +152,8 @@ def run_service(args, log: Callable[[str], None]) -> int:
         Keys(run_id)
     except ValueError as exc:
         raise ServiceError(f"--run-id: {exc}") from None
+    if args.role == "vehicle":
+        check_vehicle_slots(sc, args.slot, args.count)
     if args.role == "interface" and getattr(args, "expect_vehicles", None) is not None:
         from railvbi.compose import check_vehicle_count
 
@@ -185,6 +187,35 @@ def run_service(args, log: Callable[[str], None]) -> int:
             args.exit_now = True
 
 
+def check_vehicle_slots(sc, slot: int, count: int) -> None:
+    """``service vehicle --slot S --count N``: N >= 1 slots S, S+1, ... that are vehicles with
+    DOFs of the scenario (S = -1: any free ones, N at most their number). Raises ServiceError
+    (a slot that cannot exist waited for a join reply until the join timeout)."""
+    train = sc.build_train()
+    slots = [k for k, v in enumerate(train.vehicles) if v.model.is_constrained]
+    listed = ", ".join(map(str, slots)) if len(slots) <= 20 else f"{slots[0]} ... {slots[-1]}"
+    if not slots:
+        raise ServiceError(
+            "the scenario has no vehicle with DOFs (moving forces ride on the bridge): it needs no "
+            "vehicle process"
+        )
+    if not 1 <= count <= len(slots):
+        raise ServiceError(
+            f"--count {count}: the scenario has {len(slots)} vehicle slot(s) to host (1 to {len(slots)})"
+        )
+    if slot < -1:
+        raise ServiceError(f"--slot {slot}: a vehicle slot ({listed}), or -1 for any free one")
+    if slot >= 0:
+        wanted = range(slot, slot + count)
+        bad = [k for k in wanted if k not in slots]
+        if bad:
+            given = f"--slot {slot}" + (f" --count {count}" if count > 1 else "")
+            raise ServiceError(
+                f"{given}: slot {bad[0]} is no vehicle with DOFs of the scenario (its vehicle "
+                f"slots: {listed})"
+            )
+
+
 def exit_now(status: int) -> None:
     """End the process with ``status`` now, without the interpreter's shutdown.
 
@@ -210,7 +241,7 @@ def _participants(args, sc, run_id, transport, log, identity=None) -> int:
     if args.role == "bridge":
         nodes = [BridgeNode(transport, sc, run_id, timeouts=_timeouts(args), log=log, secure=secure)]
     else:
-        count = max(1, args.count)
+        count = args.count
         if secure:
             slots = [identity.slot]
         else:

@@ -480,3 +480,36 @@ def test_the_fast_engine_refuses_a_response_that_is_not_finite():
     sc = load_scenario(SCENARIOS / "hslm-20m-simply-supported.toml", ["bridge.EI=1e300"])
     with pytest.raises(StateDiverged, match="response is not finite"):
         sweep.fast_engine(sc)
+
+
+@pytest.mark.parametrize(
+    "args, problem",
+    [
+        (
+            ["--slot", "99"],
+            "--slot 99: slot 99 is no vehicle with DOFs of the scenario (its vehicle slots: 0, 1, 2, 3)",
+        ),
+        (["--slot", "-5"], "--slot -5: a vehicle slot (0, 1, 2, 3), or -1 for any free one"),
+        (["--slot", "3", "--count", "2"], "--slot 3 --count 2: slot 4 is no vehicle with DOFs"),
+        (["--count", "0"], "--count 0: the scenario has 4 vehicle slot(s) to host (1 to 4)"),
+        (["--count", "-1"], "--count -1"),
+        (["--count", "5"], "--count 5"),
+    ],
+)
+def test_a_vehicle_service_for_slots_that_cannot_exist_is_refused_at_once(capsys, args, problem):
+    """`railvbi service vehicle --slot 99` (4 vehicles) or `--count 1000` waited for a join
+    reply until the join timeout and then blamed the interface ("no answer from an interface");
+    `--count 0` and `-1` silently hosted one. Each is now refused before any session opens
+    (exit 2, one line naming the scenario's slots)."""
+    ice3 = SCENARIOS / "ice3-train-two-span-psd.toml"
+    status, lines = run_cli(
+        capsys, "service", "vehicle", "--scenario", ice3, "--join-timeout", "60", *args
+    )
+    errors = [line for line in lines if "error:" in line]
+    assert status == 2 and len(errors) == 1 and problem in errors[0], lines
+
+
+def test_a_vehicle_service_on_a_train_of_moving_forces_is_refused(capsys):
+    hslm = SCENARIOS / "hslm-20m-simply-supported.toml"
+    status, lines = run_cli(capsys, "service", "vehicle", "--scenario", hslm)
+    assert status == 2 and "needs no vehicle process" in lines[-1], lines
