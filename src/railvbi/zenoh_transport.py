@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import queue
+import re
 import sys
 import threading
 import time
@@ -19,6 +20,14 @@ import time
 import zenoh
 
 from railvbi.transport import Event
+
+_RUST_SOURCE = re.compile(r"\s+at /\S+\.rs:\d+(?::\d+)?\.?")
+
+
+def zenoh_message(exc: BaseException) -> str:
+    """A Zenoh error as a user reads it: without the Rust source locations it carries
+    ("... at /root/.cargo/git/checkouts/zenoh-.../lib.rs:62.")."""
+    return _RUST_SOURCE.sub("", str(exc)).strip()
 
 
 class TransportError(RuntimeError):
@@ -50,7 +59,7 @@ def make_config(
     try:
         cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     except Exception as exc:  # zenoh raises its own error types with a message
-        raise TransportError(f"{config_file}: cannot read Zenoh config: {exc}") from None
+        raise TransportError(f"{config_file}: cannot read Zenoh config: {zenoh_message(exc)}") from None
     if mode is None:
         mode = "peer" if not config_file else None
     try:
@@ -75,7 +84,7 @@ def make_config(
             cfg.insert_json5("scouting/multicast/enabled", "false")
             cfg.insert_json5("scouting/gossip/enabled", "false")
     except Exception as exc:
-        raise TransportError(f"invalid Zenoh option: {exc}") from None
+        raise TransportError(f"invalid Zenoh option: {zenoh_message(exc)}") from None
     return cfg
 
 
@@ -137,7 +146,7 @@ class ZenohTransport:
         try:
             self.session = zenoh.open(config)
         except Exception as exc:
-            raise TransportError(f"cannot open Zenoh session: {exc}") from None
+            raise TransportError(f"cannot open Zenoh session: {zenoh_message(exc)}") from None
         self._handles: list = []
         self._closed = False
         self._close_done: threading.Event | None = None
@@ -246,4 +255,6 @@ def open_router(listen, config_file: str | None = None, settings: dict | None = 
     try:
         return zenoh.open(cfg)
     except Exception as exc:
-        raise TransportError(f"cannot start Zenoh router on {list(listen)}: {exc}") from None
+        raise TransportError(
+            f"cannot start Zenoh router on {list(listen)}: {zenoh_message(exc)}"
+        ) from None

@@ -513,3 +513,17 @@ def test_a_vehicle_service_on_a_train_of_moving_forces_is_refused(capsys):
     hslm = SCENARIOS / "hslm-20m-simply-supported.toml"
     status, lines = run_cli(capsys, "service", "vehicle", "--scenario", hslm)
     assert status == 2 and "needs no vehicle process" in lines[-1], lines
+
+
+def test_zenoh_errors_carry_no_rust_source_locations(capsys):
+    """ "cannot open Zenoh session: invalid port value at /root/.cargo/git/checkouts/zenoh-
+    9c599d5ef3e0480e/cc83980/io/zenoh-link-commons/src/lib.rs:62.": the location means nothing
+    to a user and is dropped."""
+    from railvbi.zenoh_transport import zenoh_message
+
+    text = "invalid port value at /root/.cargo/git/checkouts/zenoh-9c5/cc8/io/link/src/lib.rs:62."
+    assert zenoh_message(RuntimeError(text)) == "invalid port value"
+    status, lines = run_cli(
+        capsys, "service", "vehicle", "--scenario", YANG, "--listen", "tcp/127.0.0.1:99999"
+    )
+    assert status == 2 and lines[-1].endswith("cannot open Zenoh session: invalid port value"), lines
