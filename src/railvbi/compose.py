@@ -86,10 +86,15 @@ class StackError(RunError, RuntimeError):
 # the vehicle count
 
 
+def vehicle_slots(scenario: Scenario) -> list[int]:
+    """The train indexes (slots) of the vehicles with DOFs: one vehicle process each. Moving
+    forces ride on the bridge and need none."""
+    return [k for k, v in enumerate(scenario.build_train().vehicles) if v.model.is_constrained]
+
+
 def vehicle_count(scenario: Scenario) -> int:
-    """Vehicle processes (containers) a run needs: the vehicles with DOFs. Moving forces ride
-    on the bridge and need none."""
-    return sum(1 for v in scenario.build_train().vehicles if v.model.is_constrained)
+    """Vehicle processes (containers) a run needs (:func:`vehicle_slots`)."""
+    return len(vehicle_slots(scenario))
 
 
 def check_vehicle_count(scenario: Scenario, expected: int) -> None:

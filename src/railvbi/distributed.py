@@ -23,7 +23,9 @@ from railvbi.vehicle.node import VehicleNode
 def participant_count(scenario: Scenario) -> int:
     """Number of vehicle processes a run needs (vehicles with DOFs; moving forces ride on the
     bridge)."""
-    return sum(1 for v in scenario.build_train().vehicles if v.model.is_constrained)
+    from railvbi.compose import vehicle_count
+
+    return vehicle_count(scenario)
 
 
 def run_in_memory(

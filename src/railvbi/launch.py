@@ -191,8 +191,9 @@ def check_vehicle_slots(sc, slot: int, count: int) -> None:
     """``service vehicle --slot S --count N``: N >= 1 slots S, S+1, ... that are vehicles with
     DOFs of the scenario (S = -1: any free ones, N at most their number). Raises ServiceError
     (a slot that cannot exist waited for a join reply until the join timeout)."""
-    train = sc.build_train()
-    slots = [k for k, v in enumerate(train.vehicles) if v.model.is_constrained]
+    from railvbi.compose import vehicle_slots
+
+    slots = vehicle_slots(sc)
     listed = ", ".join(map(str, slots)) if len(slots) <= 20 else f"{slots[0]} ... {slots[-1]}"
     if not slots:
         raise ServiceError(
