@@ -657,24 +657,25 @@ PLOT_FILES = (  # railvbi.plotting
 )
 
 
-def check_output_dir(out_dir) -> Path:
+def check_output_dir(out_dir, option: str = "--out") -> Path:
     """Refuse (InputError) an output folder that names a file or cannot be created or written,
-    before any work is done; nothing is left behind by the check."""
+    before any work is done; nothing is left behind by the check. ``option``: how the message
+    names it."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: is a file, not a folder")
+        raise InputError(f"{option} {out}: is a file, not a folder")
     probe = out
     while not probe.exists():
         if probe.parent == probe:
             break
         probe = probe.parent
     if not probe.is_dir():
-        raise InputError(f"--out {out}: cannot create a folder there ({probe} is a file)")
+        raise InputError(f"{option} {out}: cannot create a folder there ({probe} is a file)")
     try:  # the one reliable test (permissions, read-only file systems, root): try it
         os.rmdir(tempfile.mkdtemp(prefix=".railvbi-probe-", dir=probe))
     except OSError as exc:
         raise InputError(
-            f"--out {out}: cannot write in {probe} ({exc.strerror or type(exc).__name__})"
+            f"{option} {out}: cannot write in {probe} ({exc.strerror or type(exc).__name__})"
         ) from None
     return out
 

@@ -244,6 +244,18 @@ def test_export_refuses_to_replace_the_runs_own_results(capsys, recorded):
     assert (recorded / "summary.json").read_bytes() == before
 
 
+@pytest.mark.parametrize("where", ["run.mcap", "run.mcap/sub"])
+def test_export_to_a_file_exits_2_before_anything(capsys, recorded, tmp_path, where):
+    """--export naming the log itself (or a folder under a file) ended in a FileExistsError
+    traceback from mkdir: one line, exit 2, the log untouched."""
+    log = tmp_path / "run.mcap"
+    log.write_bytes((recorded / "run.mcap").read_bytes())
+    r = replay(capsys, log, "--export", tmp_path / where)
+    assert r.returncode == 2 and r.stderr.startswith("railvbi: error: --export "), r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert log.read_bytes() == (recorded / "run.mcap").read_bytes()
+
+
 # -- verify ----------------------------------------------------------------------------------------
 
 

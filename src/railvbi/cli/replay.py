@@ -110,6 +110,10 @@ def run_cli(args, stdout=None, stderr=None) -> int:
         rate = parse_rate(args.rate) if args.rate is not None else 1.0
         if args.prefix is not None:
             _check_prefix(args.prefix)
+        if args.export:  # before anything is read or written (it named a file: a traceback)
+            from railvbi.runner import check_output_dir
+
+            check_output_dir(args.export, "--export")
         log = open_log(args.log)
         if args.recover:
             from railvbi.replay.recover import recover_log
