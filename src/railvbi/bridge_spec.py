@@ -261,6 +261,11 @@ def validate_frame(table: dict, base_dir: Path) -> dict:
             if not isinstance(table["file"], str):
                 raise BridgeSpecError("bridge.file", f"must be a string (got {_shown(table['file'])})")
             path = base_dir / table["file"]
+            from railvbi.errors import input_file_problem
+
+            problem = input_file_problem(path, 64 << 20)
+            if problem is not None:
+                raise BridgeSpecError("bridge.file", f"{path}: {problem}")
             try:
                 extra = tomllib.loads(path.read_text())
             except FileNotFoundError:

@@ -33,3 +33,41 @@ class RunError(RailvbiError):
 
     exit_status = 1
     label = "run failed"
+
+
+MiB = 1 << 20
+
+
+def input_file_problem(path, max_bytes: int) -> str | None:
+    """Why ``path`` cannot be read as an input file, or None: it must be a regular file (a FIFO
+    blocks the reader forever, /dev/zero fills the memory) of at most ``max_bytes``. A missing
+    file is left to the reader (its own "file not found")."""
+    import os
+    import stat
+
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        return f"cannot read: {exc.strerror or exc}"
+    if stat.S_ISDIR(st.st_mode):
+        return "is a folder, not a file"
+    if not stat.S_ISREG(st.st_mode):
+        kind = (
+            "a FIFO"
+            if stat.S_ISFIFO(st.st_mode)
+            else "a device"
+            if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+            else "a socket"
+            if stat.S_ISSOCK(st.st_mode)
+            else "not a regular file"
+        )
+        return f"cannot be read as a file: it is {kind}"
+    if st.st_size > max_bytes:
+        return f"is {_size(st.st_size)}, more than the {_size(max_bytes)} such a file may be"
+    return None
+
+
+def _size(n: int) -> str:
+    return f"{n / MiB:.4g} MiB" if n >= MiB else f"{n} bytes"

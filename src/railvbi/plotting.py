@@ -101,10 +101,21 @@ def _load(path: Path) -> tuple[list[str], np.ndarray]:
     return columns, data
 
 
+def _read_summary(path: Path) -> str:
+    """summary.json's text; OSError for anything but a regular file of at most 64 MiB (a FIFO
+    there blocked `railvbi plot` forever)."""
+    from railvbi.errors import input_file_problem
+
+    problem = input_file_problem(path, 64 << 20)
+    if problem is not None:
+        raise OSError(problem)
+    return path.read_text(encoding="utf-8")
+
+
 def _suptitle(path: Path) -> str | None:
     """``<scenario file> - solver <solver>`` from summary.json; None if missing or unreadable."""
     try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
+        summary = json.loads(_read_summary(path))
     except (OSError, ValueError):
         return None
     if not isinstance(summary, dict):
@@ -123,7 +134,7 @@ def _suptitle(path: Path) -> str | None:
 def _static_loads(path: Path) -> dict[str, list[float]]:
     """summary.json ``static_contact_forces`` (empty without it)."""
     try:
-        out = json.loads(path.read_text(encoding="utf-8"))["static_contact_forces"]
+        out = json.loads(_read_summary(path))["static_contact_forces"]
         return out if isinstance(out, dict) else {}
     except (OSError, ValueError, KeyError, TypeError):
         return {}
@@ -132,7 +143,7 @@ def _static_loads(path: Path) -> dict[str, list[float]]:
 def _en_data(path: Path) -> dict:
     """summary.json ``en1991`` (cut-off and deck limit); defaults (30 Hz, 3.5 m/s^2) without it."""
     try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
+        summary = json.loads(_read_summary(path))
         en = summary["en1991"]
         return {
             "cutoff": float(en["acceleration_cutoff_hz"]),

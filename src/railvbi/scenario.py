@@ -494,10 +494,18 @@ def load_scenario(path, overrides=()) -> Scenario:
     return dataclasses.replace(sc, overrides=tuple(overrides))
 
 
+MAX_SCENARIO_BYTES = 64 << 20  # a scenario file (an explicit frame of 100,000 nodes is ~10 MiB)
+
+
 def read_raw(path, overrides=()) -> dict:
     """The parsed TOML of a scenario file with ``--set`` overrides applied (not validated)."""
+    from railvbi.errors import input_file_problem
+
     path = Path(path)
     file = str(path)
+    problem = input_file_problem(path, MAX_SCENARIO_BYTES)
+    if problem is not None:
+        raise ScenarioError(file, "", problem)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

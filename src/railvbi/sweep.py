@@ -486,6 +486,11 @@ def _read_log(path: Path) -> dict[str, dict]:
     done: dict[str, dict] = {}
     if not path.exists():
         return done
+    from railvbi.errors import input_file_problem
+
+    problem = input_file_problem(path, 1 << 62)
+    if problem is not None:  # (a FIFO blocked the sweep forever)
+        raise SweepError(f"{path}: {problem}; use --restart or a new --out folder")
     good = 0
     with path.open("rb") as fh:
         data = fh.read()

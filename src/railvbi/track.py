@@ -654,6 +654,9 @@ def _parse_float(text: str) -> float | None:
         return None
 
 
+MAX_PROFILE_BYTES = 512 << 20  # a measured profile (100 km every 5 cm is ~50 MiB of CSV)
+
+
 def load_profile_csv(path: str | os.PathLike[str]) -> TabulatedProfile:
     """Load a measured profile from a two-column CSV file (x, r in metres).
 
@@ -679,7 +682,12 @@ def load_profile_csv(path: str | os.PathLike[str]) -> TabulatedProfile:
         that does not increase, or fewer than 2 data rows (N is then the last
         line of the file).
     """
+    from railvbi.errors import input_file_problem
+
     name = os.fspath(path)
+    problem = input_file_problem(name, MAX_PROFILE_BYTES)
+    if problem is not None:
+        raise IrregularityError(f"{name}: {problem}")
     try:
         with open(name, encoding="utf-8-sig") as fh:
             lines = fh.read().splitlines()

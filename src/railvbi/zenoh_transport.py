@@ -56,6 +56,12 @@ def make_config(
     zenoh_settings`) and ``max_message_size`` [bytes] (``transport/link/rx/max_message_size``:
     larger messages are dropped by Zenoh before any callback) go on top.
     """
+    if config_file:
+        from railvbi.errors import MiB, input_file_problem
+
+        problem = input_file_problem(config_file, 16 * MiB)
+        if problem is not None:
+            raise TransportError(f"{config_file}: cannot read Zenoh config: {problem}")
     try:
         cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     except Exception as exc:  # zenoh raises its own error types with a message

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import tomllib
 import warnings
+from pathlib import Path
 
 import pytest
 from conftest import SCENARIOS
@@ -527,3 +529,81 @@ def test_zenoh_errors_carry_no_rust_source_locations(capsys):
         capsys, "service", "vehicle", "--scenario", YANG, "--listen", "tcp/127.0.0.1:99999"
     )
     assert status == 2 and lines[-1].endswith("cannot open Zenoh session: invalid port value"), lines
+
+
+def _special_files(tmp_path):
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    return {"fifo": (fifo, "it is a FIFO"), "device": (Path("/dev/zero"), "it is a device")}
+
+
+IRREGULAR_FILE_TEXT = """
+[run]
+dt = 0.002
+speed = 20.0
+duration = 0.1
+[bridge]
+spans = [10.0]
+EI = 1.0e9
+mass = 1000.0
+[[vehicles]]
+kind = "sprung_mass"
+mass = 1000.0
+stiffness = 1.0e6
+[irregularity]
+kind = "file"
+path = "{path}"
+[output]
+monitors = [5.0]
+"""
+
+
+@pytest.mark.parametrize("special", ["fifo", "device"])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "{f}", "--out", "{tmp}/o"],
+        ["run", "{irr}", "--out", "{tmp}/o"],
+        ["modes", "{f}"],
+        ["sweep", "{f}", "--out", "{tmp}/sw", "--trains", "HSLM-A1", "--speeds", "200"],
+        ["certs", "--scenario", "{f}", "{tmp}/c"],
+        ["service", "vehicle", "--scenario", "{f}"],
+        ["service", "vehicle", "--scenario", str(YANG), "--config", "{f}"],
+        ["replay", "{f}"],
+    ],
+    ids=["run", "irregularity", "modes", "sweep", "certs", "service", "zenoh-config", "replay"],
+)
+def test_a_fifo_or_a_device_as_an_input_file_is_refused(tmp_path, argv, special):
+    """A FIFO as the scenario, the irregularity file, the Zenoh config or the log blocked the
+    command forever; /dev/zero filled the memory (MemoryError traceback under a limit, the
+    whole machine's 24 GiB without). Input files must be regular files (and not huge): exit 2,
+    one line naming the file. Run in a subprocess, so that the old behaviour fails by its
+    timeout instead of hanging the suite."""
+    import subprocess
+    import sys
+
+    path, problem = _special_files(tmp_path)[special]
+    irr = tmp_path / "irr.toml"
+    irr.write_text(IRREGULAR_FILE_TEXT.format(path=path))
+    args = [a.format(f=path, tmp=tmp_path, irr=irr) for a in argv]
+    r = subprocess.run(
+        [sys.executable, "-m", "railvbi.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert str(path) in lines[0] and problem in lines[0], r.stderr
+
+
+def test_an_input_file_above_its_size_bound_is_refused(tmp_path, capsys, monkeypatch):
+    """The bound is the file's size, checked before reading (here lowered to 1 KiB)."""
+    from railvbi import scenario
+
+    monkeypatch.setattr(scenario, "MAX_SCENARIO_BYTES", 1024)
+    big = tmp_path / "big.toml"
+    big.write_text(YANG.read_text() + "\n" + "#" * 2000 + "\n")
+    status, lines = run_cli(capsys, "run", big, "--out", tmp_path / "o")
+    assert status == 2 and "more than the 1024 bytes such a file may be" in lines[-1], lines

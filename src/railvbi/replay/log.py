@@ -81,6 +81,11 @@ def open_log(path) -> RunLog:
         raise ReplayError(f"{p}: file not found")
     if p.is_dir():
         raise ReplayError(f"{p}: is a directory, not a run file")
+    from railvbi.errors import input_file_problem
+
+    problem = input_file_problem(p, 1 << 62)  # (any size: a run file is read by chunks)
+    if problem is not None:
+        raise ReplayError(f"{p}: {problem}")
     try:
         log = read_run(p)
     except ValueError as exc:  # bad magic
