@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from railvbi import toml_text
+
 SECTION_KEYS = {
     "E": "gt",
     "G": "gt",
@@ -267,7 +269,7 @@ def validate_frame(table: dict, base_dir: Path) -> dict:
             if problem is not None:
                 raise BridgeSpecError("bridge.file", f"{path}: {problem}")
             try:
-                extra = tomllib.loads(path.read_text())
+                extra = toml_text.loads(path.read_text())
             except FileNotFoundError:
                 raise BridgeSpecError("bridge.file", f"{path}: file not found") from None
             except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

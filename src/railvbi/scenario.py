@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from railvbi import track
+from railvbi import toml_text, track
 from railvbi.errors import InputError
 from railvbi.integrator import IntegratorParams, Scheme, make_params
 from railvbi.train import Train, TrainVehicle
@@ -430,7 +430,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     if "\n" in value or "\r" in value:
         raise ValueError(f"--set {shown(text)}: the value must be on one line")
     try:
-        parsed = tomllib.loads(f"v = {value}")["v"]
+        parsed = toml_text.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value.strip()
     parts = key.replace("[", ".").replace("]", "").split(".")
@@ -513,7 +513,7 @@ def read_raw(path, overrides=()) -> dict:
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(file, "", f"cannot read: {exc}") from None
     try:
-        raw = tomllib.loads(text)
+        raw = toml_text.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, "", f"not valid TOML: {exc}") from None
     return apply_overrides(raw, overrides, file)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 
 _BARE = re.compile(r"[A-Za-z0-9_-]+")
 _ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
@@ -91,3 +92,21 @@ def _value(value) -> str:
     if isinstance(value, dict):
         return "{" + ", ".join(f"{_key(k)} = {_value(v)}" for k, v in value.items()) + "}"
     raise TomlWriteError(f"TOML cannot hold {type(value).__name__} {value!r}")
+
+
+def loads(text: str) -> dict:
+    """``tomllib.loads``, with every failure a ``tomllib.TOMLDecodeError``: an integer of more
+    than ``sys.get_int_max_str_digits()`` (4300) digits made it raise a plain ValueError that
+    told the user to call ``sys.set_int_max_str_digits()``."""
+    import tomllib
+
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        raise
+    except ValueError as exc:
+        if "integer string conversion" not in str(exc):
+            raise
+        raise tomllib.TOMLDecodeError(
+            f"an integer with more than {sys.get_int_max_str_digits()} digits"
+        ) from None

@@ -607,3 +607,15 @@ def test_an_input_file_above_its_size_bound_is_refused(tmp_path, capsys, monkeyp
     big.write_text(YANG.read_text() + "\n" + "#" * 2000 + "\n")
     status, lines = run_cli(capsys, "run", big, "--out", tmp_path / "o")
     assert status == 2 and "more than the 1024 bytes such a file may be" in lines[-1], lines
+
+
+def test_an_integer_of_5000_digits_is_invalid_toml_not_a_traceback(tmp_path, capsys):
+    """`speed = 999...9` (5000 digits) in a scenario file: tomllib raised a plain ValueError
+    ("Exceeds the limit (4300 digits) ...; use sys.set_int_max_str_digits()") and the command
+    died with a traceback. Now one line, exit 2."""
+    text = YANG.read_text()
+    path = tmp_path / "big.toml"
+    path.write_text(text.replace("[run]\n", "[run]\nextra = " + "9" * 5000 + "\n", 1))
+    status, lines = run_cli(capsys, "run", path, "--out", tmp_path / "o")
+    assert status == 2 and len(lines) == 1, lines
+    assert "not valid TOML: an integer with more than 4300 digits" in lines[0], lines

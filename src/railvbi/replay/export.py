@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from railvbi import toml_text
 from railvbi.messages import (
     BridgeData,
     Dropped,
@@ -55,7 +56,7 @@ def rebuild_scenario(log: RunLog):
         )
     name = log.metadata.get("scenario_file") or SCENARIO_ATTACHMENT
     try:
-        raw = tomllib.loads(text.decode("utf-8"))
+        raw = toml_text.loads(text.decode("utf-8"))
         raw = apply_overrides(raw, _overrides(log), name)
         base = log.path.parent
         profile = log.attachments.get(IRREGULARITY_ATTACHMENT)
