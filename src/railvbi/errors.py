@@ -51,6 +51,8 @@ def input_file_problem(path, max_bytes: int) -> str | None:
         return None
     except OSError as exc:
         return f"cannot read: {exc.strerror or exc}"
+    except ValueError:  # os.stat: "embedded null byte"
+        return "not a file name: it holds a NUL character"
     if stat.S_ISDIR(st.st_mode):
         return "is a folder, not a file"
     if not stat.S_ISREG(st.st_mode):

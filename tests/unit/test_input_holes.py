@@ -619,3 +619,12 @@ def test_an_integer_of_5000_digits_is_invalid_toml_not_a_traceback(tmp_path, cap
     status, lines = run_cli(capsys, "run", path, "--out", tmp_path / "o")
     assert status == 2 and len(lines) == 1, lines
     assert "not valid TOML: an integer with more than 4300 digits" in lines[0], lines
+
+
+def test_a_nul_character_in_a_file_name_of_the_scenario_is_one_line(tmp_path, capsys):
+    """irregularity.path = "a\\u0000b" ended in a ValueError traceback ("embedded null byte")."""
+    path = tmp_path / "nul.toml"
+    path.write_text(IRREGULAR_FILE_TEXT.format(path="a\\u0000b"))
+    status, lines = run_cli(capsys, "run", path, "--out", tmp_path / "o")
+    assert status == 2 and len(lines) == 1, lines
+    assert "irregularity.path" in lines[0] and "holds a NUL character" in lines[0], lines
