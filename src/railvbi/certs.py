@@ -422,6 +422,9 @@ class Identity:
         return out
 
 
+SECRETS = ("key.pem", "password", "users.txt")  # files of an identity no one else may read
+
+
 def load_identity(folder) -> Identity:
     """Read the identity folder ``folder`` (a participant's or the router's); CertsError naming
     the file and the problem if it is not one."""
@@ -466,4 +469,12 @@ def load_identity(folder) -> Identity:
     for name in needed:
         if not (f / name).is_file():
             raise CertsError(f"{f / name}: missing from the identity folder")
+    for name in SECRETS:  # as ssh does with a private key: a secret others can read is refused
+        path = f / name
+        if name in needed and path.stat().st_mode & 0o077:
+            mode = path.stat().st_mode & 0o777
+            raise CertsError(
+                f"{path}: readable or writable by others (mode {mode:04o}); it is this "
+                f"participant's secret: `chmod 600 {path}` (railvbi certs writes it so)"
+            )
     return identity

@@ -225,3 +225,18 @@ def test_cli_writes_the_folder_and_refuses_bad_input(tmp_path, capsys):
 def test_run_secure_needs_the_zenoh_transport(tmp_path, capsys):
     assert main(["run", str(TRAIN), "--out", str(tmp_path / "o"), "--secure", str(tmp_path)]) == 2
     assert "--secure applies only with --transport zenoh" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("secret", ["key.pem", "password"])
+def test_a_secret_that_others_can_read_is_refused(tmp_path, secret):
+    """A participant's key or password readable by others (0644 after a careless copy) was used
+    as it was: like ssh with a private key, the identity is refused, naming the file, its mode
+    and the fix; 0600, as `railvbi certs` writes them, loads."""
+    out = tmp_path / "c"
+    issue(out, "r1", NAMES, auth="both")
+    load_identity(out / "vehicle0")
+    (out / "vehicle0" / secret).chmod(0o644)
+    with pytest.raises(
+        CertsError, match=rf"{secret}: readable or writable by others \(mode 0644\).*chmod 600"
+    ):
+        load_identity(out / "vehicle0")
