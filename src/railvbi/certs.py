@@ -422,12 +422,37 @@ class Identity:
         return out
 
 
+def _check_validity(path: Path, now: datetime.datetime | None) -> None:
+    """CertsError if the certificate in ``path`` is unreadable, expired or not yet valid (a TLS
+    handshake with it fails, and the participant would only see no answer until its join
+    timeout)."""
+    from cryptography import x509
+
+    try:
+        cert = x509.load_pem_x509_certificate(path.read_bytes())
+    except (OSError, ValueError) as exc:
+        raise CertsError(f"{path}: not a PEM certificate ({exc})") from None
+    now = now or datetime.datetime.now(datetime.UTC)
+    after, before = cert.not_valid_after_utc, cert.not_valid_before_utc
+    if now > after:
+        raise CertsError(
+            f"{path}: expired on {after:%Y-%m-%d %H:%M} UTC; make the run's identities anew "
+            "(`railvbi certs ... --days N`)"
+        )
+    if now < before:
+        raise CertsError(
+            f"{path}: not valid before {before:%Y-%m-%d %H:%M} UTC (it is {now:%Y-%m-%d %H:%M} "
+            "UTC here): check this host's clock"
+        )
+
+
 SECRETS = ("key.pem", "password", "users.txt")  # files of an identity no one else may read
 
 
-def load_identity(folder) -> Identity:
+def load_identity(folder, now: datetime.datetime | None = None) -> Identity:
     """Read the identity folder ``folder`` (a participant's or the router's); CertsError naming
-    the file and the problem if it is not one."""
+    the file and the problem if it is not one (also a certificate outside its validity at
+    ``now``, default the current time)."""
     f = Path(folder)
     path = f / "identity.json"
     if not f.is_dir():
@@ -469,6 +494,9 @@ def load_identity(folder) -> Identity:
     for name in needed:
         if not (f / name).is_file():
             raise CertsError(f"{f / name}: missing from the identity folder")
+    for name in ("ca.pem", "cert.pem"):
+        if name in needed:
+            _check_validity(f / name, now)
     for name in SECRETS:  # as ssh does with a private key: a secret others can read is refused
         path = f / name
         if name in needed and path.stat().st_mode & 0o077:

@@ -240,3 +240,22 @@ def test_a_secret_that_others_can_read_is_refused(tmp_path, secret):
         CertsError, match=rf"{secret}: readable or writable by others \(mode 0644\).*chmod 600"
     ):
         load_identity(out / "vehicle0")
+
+
+def test_an_identity_outside_its_validity_is_refused_naming_the_date(tmp_path):
+    """An expired certificate (or one not valid yet: a host's clock behind) failed only in the
+    TLS handshake, and the participant saw no answer until its join timeout: the identity is
+    refused when it is loaded, naming the certificate and the date."""
+    import datetime
+
+    out = tmp_path / "c"
+    issue(out, "r1", NAMES, days=1)
+    now = datetime.datetime.now(datetime.UTC)
+    load_identity(out / "vehicle0", now=now)
+    with pytest.raises(CertsError, match=r"ca\.pem: expired on .* UTC; make the run's identities anew"):
+        load_identity(out / "vehicle0", now=now + datetime.timedelta(days=2))
+    with pytest.raises(CertsError, match=r"ca\.pem: not valid before .*check this host's clock"):
+        load_identity(out / "router", now=now - datetime.timedelta(hours=1))
+    (out / "vehicle0" / "cert.pem").write_text("not a certificate\n")
+    with pytest.raises(CertsError, match=r"cert\.pem: not a PEM certificate"):
+        load_identity(out / "vehicle0", now=now)
