@@ -444,6 +444,11 @@ def run_embedded(
     from railvbi.runner import check_models, check_output_dir
 
     sc = load_scenario(scenario_path, overrides)
+    if run_id is not None:  # (a bad one was reported by each service, once they had started)
+        try:
+            Keys(run_id)
+        except ValueError as exc:
+            raise ServiceError(f"--run-id: {exc}") from None
     check_output_dir(out_dir)
     preflight(sc, force=force, strict=strict, warn=warn or warning_log(), out_dir=out_dir)
     check_models(sc)  # as the in-process run does before its first step

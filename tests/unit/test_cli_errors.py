@@ -355,3 +355,42 @@ def test_a_republish_that_would_take_more_than_a_week_is_refused():
         republish(log, rate=1e-300)  # type: ignore[arg-type]
     with pytest.raises(ReplayError, match="--wait-subscribers must be 0 to"):
         republish(log, wait_subscribers=float("nan"))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "args, named",
+    [
+        (["--run-id", "abc"], "--run-id applies"),
+        (["--join-timeout", "5"], "--join-timeout applies"),
+        (["--step-timeout", "5", "--run-id", "x"], "--run-id, --step-timeout apply"),
+    ],
+)
+def test_zenoh_options_of_an_in_process_run_are_refused(tmp_path, capsys, args, named):
+    """`railvbi run --run-id abc` (in process) ran and ignored it (no log has that id), while
+    --secure was refused: every option of the zenoh transport is refused without it (exit 2,
+    nothing written)."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(GOOD)
+    assert main(["run", str(scenario), "--out", str(tmp_path / "o"), *args]) == 2
+    err = capsys.readouterr().err
+    assert f"{named} only with --transport zenoh" in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_bad_run_id_is_refused_before_any_process_starts(tmp_path, capsys):
+    """--run-id a/b --transport zenoh started every service, and each reported it."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(GOOD)
+    argv = [
+        "run",
+        str(scenario),
+        "--out",
+        str(tmp_path / "o"),
+        "--transport",
+        "zenoh",
+        "--run-id",
+        "a/b",
+    ]
+    assert main(argv) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("railvbi: error: --run-id: "), lines

@@ -8,6 +8,7 @@ from pathlib import Path
 from railvbi.cli.common import add_check_arguments, print_warning, timeout_seconds
 from railvbi.errors import InputError
 
+JOIN_TIMEOUT, STEP_TIMEOUT = 60.0, 10.0  # [s] defaults of --join-timeout, --step-timeout
 SOLVERS = ("llm", "coupled", "iterative")  # railvbi.scenario.SOLVERS (a test keeps them equal)
 
 
@@ -45,8 +46,12 @@ def add_parser(sub) -> None:
         help="zenoh: the folder of `railvbi certs` for this scenario: a router with access "
         "control and every process authenticated (default: open, on loopback)",
     )
-    r.add_argument("--join-timeout", type=timeout_seconds, default=60.0, help="zenoh: [s] (default 60)")
-    r.add_argument("--step-timeout", type=timeout_seconds, default=10.0, help="zenoh: [s] (default 10)")
+    r.add_argument(
+        "--join-timeout", type=timeout_seconds, default=JOIN_TIMEOUT, help="zenoh: [s] (default 60)"
+    )
+    r.add_argument(
+        "--step-timeout", type=timeout_seconds, default=STEP_TIMEOUT, help="zenoh: [s] (default 10)"
+    )
     r.set_defaults(func=run)
 
 
@@ -92,8 +97,18 @@ def run(args) -> int:
         if status == 0:
             _finished(args.out, _read_summary(args.out))
         return status
-    if args.secure:
-        raise InputError("--secure applies only with --transport zenoh")
+    given = [o for o, v in (("--secure", args.secure), ("--run-id", args.run_id)) if v]
+    given += [
+        o
+        for o, v, d in (
+            ("--join-timeout", args.join_timeout, JOIN_TIMEOUT),
+            ("--step-timeout", args.step_timeout, STEP_TIMEOUT),
+        )
+        if v != d
+    ]
+    if given:  # (they were ignored in process: a run id the user then looked for in no log)
+        verb = "applies" if len(given) == 1 else "apply"
+        raise InputError(f"{', '.join(given)} {verb} only with --transport zenoh")
     check_output_dir(args.out)
     preflight(sc, force=args.force, strict=args.strict, warn=print_warning, out_dir=args.out)
     if args.engine == "fast":
