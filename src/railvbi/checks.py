@@ -314,7 +314,28 @@ RANGES = {
     "vehicle-mass": (100.0, 2.0e5, "kg", "t instead of kg?", ""),
     "axle-load": (1.0e3, 1.0e6, "N", "kN instead of N?", ""),
     "irregularity-amplitude": (0.0, 0.05, "m", "", "mm instead of m?"),
+    # a vehicle's lowest natural frequency with its wheels held on a rigid rail (rigid-body
+    # modes below 1 mHz left out): 0.4-2.7 Hz for every model and preset here; a stiffness in
+    # kN/m gives 1/32 of it, one in N/mm (or masses in t) 32 times it
+    "vehicle-frequency": (
+        0.1,
+        20.0,
+        "Hz",
+        "a stiffness in kN/m instead of N/m?",
+        "a stiffness in N/mm, or masses in t?",
+    ),
+    "wheel-radius": (0.2, 0.7, "m", "", "mm instead of m?"),
+    "rail-head-radius": (0.01, 2.0, "m", "", "mm instead of m?"),
+    "hertz-constant": (1.0e9, 1.0e13, "N/m^1.5", "", ""),
+    "track-stiffness": (1.0e6, 1.0e11, "N/m", "kN/m instead of N/m?", ""),
 }
+# the key most likely behind a lowest vehicle frequency out of range (the body's bounce)
+FREQUENCY_KEY = {
+    "sprung_mass": "stiffness",
+    "car2d": "secondary_stiffness",
+    "car3d": "secondary_stiffness_z",
+}
+RIGID_BODY_HZ = 1e-3  # [Hz] below: a rigid-body motion of a vehicle (car3d's free x), not a mode
 
 
 def _range(rule: str, key: str, value: float, label: str = "") -> list[Finding]:
@@ -495,6 +516,17 @@ def plausibility(sc: Scenario) -> list[Finding]:
             if key not in seen:
                 seen.add(key)
                 out += _range("axle-load", key, veh["load"], "wheel or axle load")
+    out += _vehicle_frequencies(sc, train)
+    c = sc.contact
+    if c["vertical"] != "rigid":
+        for name, key in (
+            ("wheel_radius", "wheel-radius"),
+            ("rail_head_radius", "rail-head-radius"),
+            ("hertz_constant", "hertz-constant"),
+            ("track_stiffness", "track-stiffness"),
+        ):
+            if c.get(name) is not None:
+                out += _range(key, f"contact.{name}", c[name], name.replace("_", " "))
     if irr["kind"] == "sine":
         out += _range("irregularity-amplitude", "irregularity.amplitude", irr["amplitude"])
     if irr["kind"] == "file":
@@ -511,6 +543,31 @@ def plausibility(sc: Scenario) -> list[Finding]:
                     f"the train moves {travel:.3g} m per step, more than the profile's sample "
                     f"spacing ({spacing:.3g} m): its shortest wavelengths are aliased",
                 )
+            )
+    return out
+
+
+def _vehicle_frequencies(sc: Scenario, train) -> list[Finding]:
+    """The ``vehicle-frequency`` rule, once per distinct vehicle model of the train."""
+    from railvbi.modes import vehicle_modes
+
+    out: list[Finding] = []
+    seen: set = set()
+    for k, tv in enumerate(train.vehicles):
+        m = tv.model
+        if not m.is_constrained:
+            continue
+        ident = (m.kind, m.M.tobytes(), m.K.tobytes(), m.W.tobytes())
+        if ident in seen:
+            continue
+        seen.add(ident)
+        with np.errstate(all="ignore"):
+            freqs = [f["frequency_hz"] for f in vehicle_modes(m)]
+        elastic = [f for f in freqs if f >= RIGID_BODY_HZ and math.isfinite(f)]
+        if elastic:
+            key = _vehicle_key(sc, k, FREQUENCY_KEY.get(m.kind, "stiffness"))
+            out += _range(
+                "vehicle-frequency", key, min(elastic), f"vehicle's lowest frequency (vehicle {k})"
             )
     return out
 

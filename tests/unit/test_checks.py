@@ -200,6 +200,42 @@ def test_irregularity_file_in_millimetres_is_warned(tmp_path):
     assert "mm instead of m" in found["irregularity-amplitude"]
 
 
+@pytest.mark.parametrize(
+    "path, override, key, hint",
+    [
+        (YANG, "vehicles.0.stiffness=1595", "vehicles[0].stiffness", "kN/m instead of N/m"),
+        (YANG, "vehicles.0.stiffness=1.595e9", "vehicles[0].stiffness", "N/mm"),
+        (ICE3, "vehicles.0.secondary_stiffness=300", "vehicles[0].secondary_stiffness", "kN/m"),
+        (ARCH, "vehicles.0.secondary_stiffness_z=300", "vehicles[0].secondary_stiffness_z", "kN/m"),
+    ],
+)
+def test_a_vehicle_suspension_in_the_wrong_unit_is_warned(path, override, key, hint):
+    """A suspension stiffness in kN/m (1595 for the Yang-Yau 1.595e6 N/m) makes the vehicle's
+    body bounce 0.084 Hz, one in N/mm 84 Hz: both far outside the 0.1-20 Hz of every vehicle here
+    (0.4-2.7 Hz), computed with the wheels held on a rigid rail (`railvbi modes`), rigid-body
+    motions left out (car3d's free x)."""
+    found = rules(path, override, "run.duration=0.05")
+    assert found["vehicle-frequency"].startswith(f"{key}: ") and hint in found["vehicle-frequency"]
+
+
+def test_every_example_and_preset_vehicle_is_in_the_usual_frequency_range():
+    for path in (YANG, ICE3, ARCH):
+        assert "vehicle-frequency" not in rules(path, "run.duration=0.05")
+    base = {"run": {"dt": 0.001, "speed": 83.0}, "bridge": {"spans": [20.0], "EI": 1e10, "mass": 1.5e4}}
+    for preset, model in (("HSLM-A1", "sprung_mass"), ("HSLM-A10", "interaction"), ("ICE3", "car2d")):
+        sc = validate({**base, "train": {"preset": preset, "model": model, "position": -1.0}})
+        assert [f for f in plausibility(sc) if f.rule == "vehicle-frequency"] == []
+
+
+def test_contact_radii_in_millimetres_are_warned():
+    """contact.wheel_radius = 460 (mm meant) with Hertz contact."""
+    found = rules(YANG, 'contact.vertical="hertz"', "contact.wheel_radius=460", "run.duration=0.05")
+    assert (
+        found["wheel-radius"].startswith("contact.wheel_radius: ")
+        and "mm instead of m" in found["wheel-radius"]
+    )
+
+
 def test_vehicles_that_never_reach_the_bridge_are_warned():
     """A vehicle placed past the bridge (one step of zeros), or a run that ends before any vehicle
     reaches the bridge."""
