@@ -561,8 +561,11 @@ def _vehicle_frequencies(sc: Scenario, train) -> list[Finding]:
         if ident in seen:
             continue
         seen.add(ident)
-        with np.errstate(all="ignore"):
-            freqs = [f["frequency_hz"] for f in vehicle_modes(m)]
+        try:  # extreme values: no modes to judge, and the model checks report them
+            with np.errstate(all="ignore"):
+                freqs = [f["frequency_hz"] for f in vehicle_modes(m)]
+        except (np.linalg.LinAlgError, ValueError, ArithmeticError):
+            continue
         elastic = [f for f in freqs if f >= RIGID_BODY_HZ and math.isfinite(f)]
         if elastic:
             key = _vehicle_key(sc, k, FREQUENCY_KEY.get(m.kind, "stiffness"))

@@ -628,3 +628,16 @@ def test_a_nul_character_in_a_file_name_of_the_scenario_is_one_line(tmp_path, ca
     status, lines = run_cli(capsys, "run", path, "--out", tmp_path / "o")
     assert status == 2 and len(lines) == 1, lines
     assert "irregularity.path" in lines[0] and "holds a NUL character" in lines[0], lines
+
+
+@pytest.mark.parametrize(
+    "override", ["vehicles.0.body_mass=5e-324", "vehicles.0.body_pitch_inertia=5e-324"]
+)
+def test_a_vehicle_without_modes_is_left_to_the_model_checks(tmp_path, capsys, override):
+    """The vehicle-frequency plausibility rule computes each vehicle's modes before the run: for
+    a body of 5e-324 kg LAPACK fails (LinAlgError traceback while the rule was new). The rule
+    skips such a vehicle and the model checks report the values, in one line (exit 2)."""
+    ice3 = SCENARIOS / "ice3-train-two-span-psd.toml"
+    status, lines = run_cli(capsys, "run", ice3, "--out", tmp_path / "o", "--set", override)
+    errors = [line for line in lines if "error:" in line]
+    assert status == 2 and len(errors) == 1 and "cannot be built" in errors[0], lines
