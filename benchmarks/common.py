@@ -173,6 +173,7 @@ def floor_run(sc) -> dict:
     nB, n_c = b.model.n_dof, sim.n_c
     groups = [(g, c, g.count, g.n_dof) for g, _, c in sim.groups]
     S = [g.S.copy() for g, *_ in groups]
+    terms = [g.free_response_terms for g, *_ in groups]
     s = b.s.copy()
     FV, r = sim.FV, sim.r_table
     dposv = sla.lapack.dposv
@@ -191,8 +192,9 @@ def floor_run(sc) -> dict:
         dV = np.empty(n_c)
         dus = []
         for j, (g, c, _, nv) in enumerate(groups):
-            du_v = mm(g._P, S[j][:, :, None])[:, :, 0] + g._c
-            dV[c] = (mm(g._WT, (S[j][:, :nv] + du_v)[:, :, None])[:, :, 0] + g.rail_offset).ravel()
+            P_g, c_g, WT_g = terms[j]
+            du_v = mm(P_g, S[j][:, :, None])[:, :, 0] + c_g
+            dV[c] = (mm(WT_g, (S[j][:, :nv] + du_v)[:, :, None])[:, :, 0] + g.rail_offset).ravel()
             dus.append(du_v)
         lam = dposv(FV + FB, dB + r[k] - dV)[1]
         for j, (g, c, N, _) in enumerate(groups):

@@ -97,6 +97,18 @@ class BridgeSolver:
         self._gwin: np.ndarray | None = None  # windows of consecutive columns of G
         self.initialize()
 
+    @property
+    def track_positions(self) -> np.ndarray:
+        """Position of each bridge DOF among the track DOFs (the rows and columns of G), -1 for
+        a DOF no contact can load. Read-only."""
+        return self._tpos
+
+    @property
+    def monitor_rows(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(dofs, values) rows of the monitors, one pair per monitored component (the model's
+        ``monitor_components``; vertical first). Read-only."""
+        return self._mon
+
     @classmethod
     def for_train(cls, model, params: IntegratorParams, train, speed: float, monitor_x=()):
         """The bridge solver for every contact and moving load of ``train`` (a Train)."""

@@ -113,6 +113,13 @@ class VehicleGroup:
         """DOFs of one vehicle."""
         return self.model.n_dof
 
+    @property
+    def free_response_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(P, c, W^T): a vehicle's free response is du_free = P s + c and its contact
+        displacement d^V = W^T (u + du_free) + W^T u_s (docs/formulation.md §4). Read-only: for
+        steps written without the group (the fast engine, the benchmarks' floor)."""
+        return self._P, self._c, self._WT
+
     def initialize(self, r0: np.ndarray, rate=None, accel=None) -> np.ndarray:
         """Every vehicle in static equilibrium on its rail profile, already moving (see
         ``VehicleSolver.initialize``): ``r0``, ``rate``, ``accel`` of shape (N, n_contacts) [m,

@@ -166,6 +166,18 @@ class LinearIntegrator:
                 self._lu = spla.splu(self.Khat)
         self.n_factorizations = 1
 
+    @property
+    def dense_inverse(self) -> np.ndarray | None:
+        """Khat^-1 of a small model (dense), else None. Read-only: for compiled steps that
+        back-substitute themselves (``railvbi.fast.interaction``)."""
+        return self._inv
+
+    @property
+    def band_factor(self) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """(upper banded Cholesky factor of Khat in LAPACK's dpbtrf layout, the permutation of
+        the DOFs it is of or None) of a banded model, else None. Read-only, as above."""
+        return None if self._band is None else (self._band, self._perm)
+
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Back-substitute ``Khat x = rhs`` (rhs of shape (n,) or (n, k))."""
         if self.n == 0:

@@ -143,7 +143,7 @@ class HistoryRecorder:
         self.sim, self.data = sim, data
         n_comp = len(sim.bridge.model.monitor_components)
         self.n_comp = n_comp
-        n_mon = len(sim.bridge._mon[0][0]) if sim.bridge._mon else 0
+        n_mon = len(sim.bridge.monitor_rows[0][0]) if sim.bridge.monitor_rows else 0
         p = 1 + 2 * n_mon * n_comp
         first: list[int] = []  # first history column of each vehicle
         for tv in sim.train.vehicles:

@@ -17,7 +17,7 @@ def _reference(b: BridgeSolver, step: int) -> np.ndarray:
     """F^B = V G V^T with dense rows V over the track DOFs (no caching, no grouping)."""
     dofs, vals = b.contact_rows(step)
     n_c, k = vals.shape
-    pos = np.maximum(b._tpos, 0)[dofs]
+    pos = np.maximum(b.track_positions, 0)[dofs]
     V = np.zeros((n_c, b.G.shape[0]))
     np.add.at(V, (np.repeat(np.arange(n_c), k), pos.ravel()), vals.ravel())
     return V @ b.G @ V.T

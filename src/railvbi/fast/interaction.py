@@ -618,26 +618,27 @@ def _pack(sim, train, n_steps: int, data: np.ndarray, static: np.ndarray) -> tup
     integ = bridge.integrator
     nB = model.n_dof
     a0, _, a2, a3, _, _ = params.a
-    dense = integ._inv is not None
+    inverse, factor = integ.dense_inverse, integ.band_factor
+    dense = inverse is not None
     empty_i = np.zeros(1, dtype=np.int64)
     if dense:
-        Binv_T = np.ascontiguousarray(integ._inv.T)
+        Binv_T = np.ascontiguousarray(inverse.T)
         BP_T = np.ascontiguousarray(integ.P.T)
         kb_ptr = np.zeros(nB + 1, dtype=np.int64)
         kb_idx, kb_val = empty_i, np.zeros(1)
         band, perm = np.zeros((1, 1)), np.arange(nB, dtype=np.int64)
-    elif integ._band is not None:
+    elif factor is not None:
         Binv_T, BP_T = np.zeros((1, 1)), np.zeros((1, 1))
         Kbar = integ.Kbar.tocsr()
         kb_ptr = Kbar.indptr.astype(np.int64)
         kb_idx = Kbar.indices.astype(np.int64)
         kb_val = Kbar.data.astype(float)
-        band = np.ascontiguousarray(integ._band)
-        perm = np.arange(nB, dtype=np.int64) if integ._perm is None else integ._perm.astype(np.int64)
+        band = np.ascontiguousarray(factor[0])
+        perm = np.arange(nB, dtype=np.int64) if factor[1] is None else factor[1].astype(np.int64)
     else:
         raise FastEngineError("bridge: the fast engine needs a banded or small bridge model")
     G = np.ascontiguousarray(bridge.G)
-    tpos = np.maximum(bridge._tpos, 0)
+    tpos = np.maximum(bridge.track_positions, 0)
     # contacts on the deck, per step
     on_step, on_contact, on_dofs, on_vals = _deck_rows(
         model, bridge.contact_x0, bridge.speed, params.dt, n_steps, bridge.contact_kinds
@@ -692,10 +693,11 @@ def _pack(sim, train, n_steps: int, data: np.ndarray, static: np.ndarray) -> tup
     state_of = {}
     for gi, (group, ks, _c) in enumerate(sim.groups):
         n, m = group.n_dof, group.model.n_contacts
+        P_g, c_g, WT_g = group.free_response_terms
         arrays = {
-            "P": np.asarray(group._P, float).ravel(),
-            "c": np.asarray(group._c, float).ravel(),
-            "WT": np.asarray(group._WT, float).ravel(),
+            "P": np.asarray(P_g, float).ravel(),
+            "c": np.asarray(c_g, float).ravel(),
+            "WT": np.asarray(WT_g, float).ravel(),
             "G": np.asarray(group.G, float).ravel(),
             "off": np.asarray(group.rail_offset, float).ravel(),
             "L": np.linalg.cholesky(group.flexibility).ravel(),
@@ -726,7 +728,8 @@ def _pack(sim, train, n_steps: int, data: np.ndarray, static: np.ndarray) -> tup
         return np.concatenate(flat[key]) if flat[key] else np.zeros(1)
 
     # history columns: t, monitors (u, a), per vehicle its block
-    n_mon = len(bridge._mon[0][0]) if bridge._mon else 0
+    mon = bridge.monitor_rows
+    n_mon = len(mon[0][0]) if mon else 0
     data[:, 0] = np.arange(n_steps + 1) * params.dt
     p = 1 + 2 * n_mon
     v_col = np.zeros(n_v, dtype=np.int64)
@@ -740,9 +743,9 @@ def _pack(sim, train, n_steps: int, data: np.ndarray, static: np.ndarray) -> tup
         s = train_slices[k]
         data[0, p + 2 * m.n_dof : p + 2 * m.n_dof + m.n_contacts] = static[s]
         p += 2 * m.n_dof + m.n_contacts  # (car3d, with its wheel columns, is refused)
-    if bridge._mon:
-        mon_dofs = np.ascontiguousarray(bridge._mon[0][0], dtype=np.int64)
-        mon_vals = np.ascontiguousarray(bridge._mon[0][1], dtype=float)
+    if mon:
+        mon_dofs = np.ascontiguousarray(mon[0][0], dtype=np.int64)
+        mon_vals = np.ascontiguousarray(mon[0][1], dtype=float)
     else:
         mon_dofs, mon_vals = np.zeros((0, 1), dtype=np.int64), np.zeros((0, 1))
     return (
