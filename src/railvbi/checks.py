@@ -781,7 +781,8 @@ def modes_error(sc: Scenario) -> Callable[[str], Exception]:
 
     def error(problem: str) -> Exception:
         return ModelError(
-            f"{sc.path}: the bridge's modes cannot be computed from these values: {problem}"
+            f"{sc.path}: the bridge's modes cannot be computed from these values: {problem}; "
+            f"{value_hint(sc)}"
         )
 
     return error

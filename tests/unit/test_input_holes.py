@@ -641,3 +641,12 @@ def test_a_vehicle_without_modes_is_left_to_the_model_checks(tmp_path, capsys, o
     status, lines = run_cli(capsys, "run", ice3, "--out", tmp_path / "o", "--set", override)
     errors = [line for line in lines if "error:" in line]
     assert status == 2 and len(errors) == 1 and "cannot be built" in errors[0], lines
+
+
+@pytest.mark.parametrize("mass", ["1e-300", "5e-324"])
+def test_modes_name_the_value_to_check(capsys, mass):
+    """`railvbi modes` with bridge.mass = 1e-300 said only "a singular system"; like a run, it
+    now names the value out of its usual range."""
+    status, lines = run_cli(capsys, "modes", YANG, "--set", f"bridge.mass={mass}")
+    assert status == 2 and len(lines) == 1, lines
+    assert "the modes cannot be computed" in lines[0] and "; check bridge.mass (" in lines[0], lines

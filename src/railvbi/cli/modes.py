@@ -45,7 +45,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Print the modes (text or ``--json``)."""
-    from railvbi.checks import ModelError, WorkRefused, bridge_size, numerics
+    from railvbi.checks import ModelError, WorkRefused, bridge_size, numerics, value_hint
     from railvbi.modes import scenario_modes
     from railvbi.scenario import load_scenario
 
@@ -58,7 +58,9 @@ def run(args) -> int:
         )
 
     def error(problem: str) -> Exception:
-        return ModelError(f"{sc.path}: the modes cannot be computed from these values: {problem}")
+        return ModelError(
+            f"{sc.path}: the modes cannot be computed from these values: {problem}; {value_hint(sc)}"
+        )
 
     with numerics(error):
         report = scenario_modes(sc, args.count)
