@@ -403,9 +403,16 @@ def print_table(results: dict, n: int) -> None:
     if "floor" in results:
         floor = statistics.median(_all_cpu(rep, n) for rep in results["floor"])
         for label in labels:
-            if label != "floor":
-                ratio = statistics.median(_all_cpu(rep, n) for rep in results[label]) / floor
-                print(f"CPU per step {label}/floor: {ratio:.2f}")
+            if label == "floor":
+                continue
+            if floor <= 0.0:  # a short run (--quick): the floor's CPU is below the 10 ms ticks
+                print(
+                    f"CPU per step {label}/floor: no ratio (the floor's CPU, {floor:.0f} µs per "
+                    "step, is within the clock ticks' resolution: use more --steps)"
+                )
+                continue
+            ratio = statistics.median(_all_cpu(rep, n) for rep in results[label]) / floor
+            print(f"CPU per step {label}/floor: {ratio:.2f}")
 
 
 def _all_cpu(rep: dict, n: int) -> float:
