@@ -512,6 +512,7 @@ def _read_log(path: Path) -> dict[str, dict]:
 
 FAST_STEP_S = 2e-6  # [s] per step of the fast engine, on the high side (0.65 us measured, 3 modes)
 
+MAX_JOBS_PER_CPU = 4  # --jobs above this many worker processes per CPU are refused
 MIN_CROSSING_STEPS = 10  # time steps of one load's crossing of the bridge, at the fastest speed
 
 
@@ -635,6 +636,13 @@ def run_sweep(
         raise SweepError(f"--engine: unknown engine {engine!r} (expected: {', '.join(ENGINES)})")
     if jobs < 1:
         raise SweepError(f"--jobs: must be >= 1 (got {jobs})")
+    cpus = os.cpu_count() or 1
+    if dask in (None, "local") and jobs > MAX_JOBS_PER_CPU * cpus:
+        raise SweepError(  # each worker imports numpy and scipy: 1000 of them filled the memory
+            f"--jobs {jobs}: more worker processes than {MAX_JOBS_PER_CPU} x the {cpus} CPUs of "
+            f"this machine only add memory (each imports numpy and scipy); use --jobs {cpus}, or "
+            "--dask ADDRESS for a cluster"
+        )
     trains = tuple(dict.fromkeys(trains))  # a train or speed given twice is analysed once
     speeds = tuple(dict.fromkeys(speeds))
     if not speeds:
@@ -798,6 +806,7 @@ def _run_pool(ctx: Context, todo, record, jobs: int, timeout: float) -> None:
     """Analyses over ``jobs`` local processes (spawned); each result recorded as it arrives."""
     import multiprocessing as mp
 
+    jobs = min(jobs, len(todo))  # no idle workers (each costs an interpreter with numpy)
     pool = mp.get_context("spawn").Pool(jobs, initializer=_worker_init)
     try:
         it = pool.imap_unordered(_pool_task, [(ctx, a) for a in todo])
@@ -841,7 +850,10 @@ def _run_dask(ctx: Context, todo, record, address: str, jobs: int, timeout: floa
     try:
         if address == "local":
             cluster = LocalCluster(
-                n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
+                n_workers=min(jobs, max(len(todo), 1)),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
             )
             client = Client(cluster, timeout=60)
         else:

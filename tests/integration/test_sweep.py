@@ -149,6 +149,8 @@ def test_a_different_sweep_in_the_same_folder_is_refused(scenario, tmp_path, cap
         (["--speeds", "0,100"], "--speeds"),
         (["--speeds", "200", "--trains", "HSLM-Z"], "--trains"),
         (["--speeds", "200", "--jobs", "0"], "--jobs"),
+        # 1000 spawned workers (each importing numpy and scipy) filled the memory
+        (["--speeds", "200", "--jobs", str(4 * (os.cpu_count() or 1) + 1)], "only add memory"),
         (["--speeds", "200", "--engine", "magic"], "--engine"),
         (["--speeds", "200", "--model", "car2d"], "train.model"),
     ],
