@@ -43,6 +43,7 @@ from collections import Counter
 import numpy as np
 
 from railvbi.checks import ModelError, StateDiverged, StateGuard, likely_cause, modes_error, numerics
+from railvbi.errors import RunError
 from railvbi.messages import (
     BridgeData,
     Control,
@@ -183,6 +184,16 @@ class InterfaceNode:
     def _record(self, key: str, payload: bytes, step: int) -> None:
         if self.recorder is not None:
             self.recorder.record(key, payload, step)
+
+    def _flush(self) -> None:
+        """End the step in run.mcap; a log that cannot be written aborts the run (the
+        participants are told) with the recorder's one-line reason."""
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.flush()
+        except RunError as exc:
+            raise self._abort(str(exc)) from None
 
     def _publish(self, pub, key: str, msg) -> None:
         data = msg.to_bytes()
@@ -376,8 +387,7 @@ class InterfaceNode:
                     checked = step
                 if self.progress is not None:
                     self.progress(step - 1, self.n_steps)
-            if self.recorder is not None:
-                self.recorder.flush()
+            self._flush()
             self.step = step + 1
             got = self._gather(q, step + 1)  # the state at `step` (and d for the next step)
         self._row(self.n_steps, got, lam, data[self.n_steps])
@@ -398,7 +408,10 @@ class InterfaceNode:
         result = RunResult(cols, data, summary)
         self._drop_summary()
         if on_result is not None:
-            on_result(result)
+            try:
+                on_result(result)
+            except RunError as exc:  # the results cannot be written (a full disk): tell everyone
+                raise self._abort(str(exc)) from None
         stop = Control(
             run_id=self.run_id,
             step=self.n_steps,
@@ -409,8 +422,7 @@ class InterfaceNode:
             lost_participant="",
         )
         self._publish(self._control_pub, k.control, stop)
-        if self.recorder is not None:
-            self.recorder.flush()
+        self._flush()
         return result
 
     def _guard(self, guard: StateGuard, step: int, row: np.ndarray) -> None:

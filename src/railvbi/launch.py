@@ -20,6 +20,7 @@ options) or refused by the interface; 130 interrupted (SIGINT or SIGTERM).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -32,7 +33,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from railvbi.errors import InputError
+from railvbi.errors import InputError, RunError
 from railvbi.messages import Keys
 from railvbi.participant import Timeouts
 from railvbi.scenario import load_scenario
@@ -309,9 +310,14 @@ def _interface(args, sc, run_id, transport, log, identity=None) -> int:
         node.run(on_result=lambda result: write_results(out, result, scenario=sc, keep=("run.mcap",)))
     except KeyboardInterrupt:
         node._abort("interface interrupted (SIGINT/SIGTERM)", "interface")
+        with contextlib.suppress(RunError):  # the interruption is the report
+            recorder.close()
         raise
-    finally:
-        recorder.close()
+    except BaseException:
+        with contextlib.suppress(RunError):  # the run's own failure is the report
+            recorder.close()
+        raise
+    recorder.close()  # RecordingError (exit 1, one line) if run.mcap cannot be finalized
     return 0
 
 

@@ -18,7 +18,12 @@ import time
 from pathlib import Path
 
 from railvbi import __version__
+from railvbi.errors import RunError
 from railvbi.messages import schema_for, schema_name_for_key
+
+
+class RecordingError(RunError):
+    """run.mcap cannot be written (a full disk, a quota, a read-only file system): exit 1."""
 
 
 class RunRecorder:
@@ -63,6 +68,8 @@ class RunRecorder:
         # uncompressed chunks by default: float payloads barely compress (2 % with zstd on the
         # arch's F^B, benchmarks/bench_recording.py) while zstd adds to every step's flush
         self.recorder = Recorder(path, metadata=meta, attachments=attachments, compression=compression)
+        self.path = Path(path)
+        self.failed: RecordingError | None = None  # set when a write failed
         self._batch: list[tuple[str, bytes, int, int]] = []  # the current step's messages
         self._schemas: dict[str, str] = {}  # key -> schema name, registered on first use
 
@@ -71,9 +78,23 @@ class RunRecorder:
         self._batch.append((key, payload, step, time.time_ns()))
 
     def flush(self) -> None:
-        """End the step: write its messages (in order) and close their chunk."""
+        """End the step: write its messages (in order) and close their chunk. RecordingError if
+        the file cannot be written; after that, nothing more is written (the file holds every
+        step before the failure: ``railvbi replay --recover``)."""
         batch, self._batch = self._batch, []
-        self.recorder.write_step(self._messages(batch))
+        if self.failed is not None:
+            return
+        try:
+            self.recorder.write_step(self._messages(batch))
+        except OSError as exc:
+            raise self._failure(exc) from None
+
+    def _failure(self, exc: OSError) -> RecordingError:
+        self.failed = RecordingError(
+            f"cannot record the run in {self.path}: {exc.strerror or exc} (the log holds the steps "
+            "before; `railvbi replay --recover` reads them)"
+        )
+        return self.failed
 
     def _messages(self, batch) -> list:
         """``Recorder.write_step`` arguments of a batch (channels registered on first use)."""
@@ -86,10 +107,16 @@ class RunRecorder:
         return [(key, payload, int(round(step * dt * 1e9)), wall) for key, payload, step, wall in batch]
 
     def close(self) -> None:
-        """Write what is batched, then finalize the file (summary and index)."""
+        """Write what is batched, then finalize the file (summary and index). RecordingError if
+        that fails now (not again after a failed flush: it was reported)."""
         batch, self._batch = self._batch, []
+        failed_before = self.failed is not None
         try:
-            if batch and not self.recorder.closed:
-                self.recorder.write_step(self._messages(batch))
-        finally:
-            self.recorder.close()
+            try:
+                if batch and not self.recorder.closed and not failed_before:
+                    self.recorder.write_step(self._messages(batch))
+            finally:
+                self.recorder.close()
+        except OSError as exc:
+            if not failed_before:
+                raise self._failure(exc) from None

@@ -745,26 +745,37 @@ def write_results(
     """
     check_finite_result(result)
     out = Path(out_dir)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=out))
     try:
-        with (tmp / "histories.csv").open("w") as fh:
-            fh.writelines(_csv_pieces(result.columns, result.data))
-        (tmp / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
-        written = [*(extra_files or {}), "histories.csv"]
-        for name, src in (extra_files or {}).items():
-            shutil.copyfile(src, tmp / name)
-        if scenario is not None:
-            (tmp / "scenario.toml").write_text(scenario_toml(scenario), encoding="utf-8")
-            written.append("scenario.toml")
-        (out / "summary.json").unlink(missing_ok=True)
-        for name in (*RESULT_FILES, *PLOT_FILES):
-            if name not in written and name not in keep and name != "summary.json":
-                (out / name).unlink(missing_ok=True)
-        for name in [*written, "summary.json"]:
-            os.replace(tmp / name, out / name)
+        _write_into(out, tmp, result, extra_files, scenario, keep)
+    except OSError as exc:  # a full disk, a quota, a read-only file system: one line, exit 1
+        shutil.rmtree(tmp, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # (only if empty: nothing of an earlier run is lost)
+        raise RunError(f"cannot write the results in {out}: {exc.strerror or exc}") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _write_into(out: Path, tmp: Path, result: RunResult, extra_files, scenario, keep) -> None:
+    with (tmp / "histories.csv").open("w") as fh:
+        fh.writelines(_csv_pieces(result.columns, result.data))
+    (tmp / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
+    written = [*(extra_files or {}), "histories.csv"]
+    for name, src in (extra_files or {}).items():
+        shutil.copyfile(src, tmp / name)
+    if scenario is not None:
+        (tmp / "scenario.toml").write_text(scenario_toml(scenario), encoding="utf-8")
+        written.append("scenario.toml")
+    (out / "summary.json").unlink(missing_ok=True)
+    for name in (*RESULT_FILES, *PLOT_FILES):
+        if name not in written and name not in keep and name != "summary.json":
+            (out / name).unlink(missing_ok=True)
+    for name in [*written, "summary.json"]:
+        os.replace(tmp / name, out / name)
 
 
 def read_histories(path) -> tuple[list[str], np.ndarray]:

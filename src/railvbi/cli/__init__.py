@@ -75,6 +75,18 @@ def _dispatch(args, silence_stdout, RailvbiError) -> int:
     except BrokenPipeError:  # `railvbi ... | head`: stop quietly
         silence_stdout()
         return 0
+    except OSError as exc:  # the disk, not the input: a full disk, a quota, a read-only system
+        import errno
+
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO, errno.EFBIG):
+            raise
+        where = f" {exc.filename}" if exc.filename else ""
+        print(
+            f"{_prog(args)}: run failed: cannot write{where}: {exc.strerror}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return 1
 
 
 def _prog(args) -> str:
