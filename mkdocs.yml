@@ -71,6 +71,7 @@ nav:
       - Results: guide/results.md
       - Wheel–rail contact: guide/contact.md
       - 3D: guide/3d.md
+      - Bring your own bridge: guide/bridges.md
       - Checks: guide/checks.md
       - Distributed runs: guide/distributed.md
       - Containers: guide/containers.md
@@ -83,6 +84,7 @@ nav:
       - A closed-form verification: examples/closed-form.md
       - A distributed run and its replay: examples/distributed-replay.md
       - A 3D run with contact: examples/arch-contact.md
+      - My OpenSees bridge under HSLM: examples/opensees-hslm.md
   - Theory:
       - theory/index.md
       - Formulation: formulation.md

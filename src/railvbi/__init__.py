@@ -16,7 +16,8 @@ command line does, with the same checks, exceptions and messages::
     table.column("az_filt_max")                    # the envelopes, in memory
 
 Functions: :func:`load_scenario`, :func:`run`, :func:`sweep`, :func:`modes`, :func:`train`,
-:func:`trains`, :func:`plot`; EN helpers: :func:`filter_acceleration`, :func:`acceleration_cutoff`,
+:func:`trains`, :func:`plot`, :func:`export_bridge`; EN helpers: :func:`filter_acceleration`,
+:func:`acceleration_cutoff`,
 :func:`damping_lower_bound`, :func:`additional_damping`, :func:`comfort_level`,
 :func:`resonance_speeds`. Exceptions: :class:`RailvbiError` (base), :class:`InputError` (bad
 input: exit status 2 on the command line), :class:`RunError` (a failed run: exit status 1);
@@ -36,6 +37,7 @@ from railvbi.errors import InputError, RailvbiError, RunError
 if TYPE_CHECKING:
     from railvbi._api import (
         RailvbiWarning,
+        export_bridge,
         load_scenario,
         modes,
         plot,
@@ -60,6 +62,7 @@ if TYPE_CHECKING:
 # name -> the module that defines it (imported on first use)
 _LAZY = {
     "RailvbiWarning": "railvbi._api",
+    "export_bridge": "railvbi._api",
     "load_scenario": "railvbi._api",
     "modes": "railvbi._api",
     "plot": "railvbi._api",
@@ -93,6 +96,7 @@ __all__ = [
     "additional_damping",
     "comfort_level",
     "damping_lower_bound",
+    "export_bridge",
     "filter_acceleration",
     "load_scenario",
     "modes",

@@ -29,6 +29,17 @@ if TYPE_CHECKING:
     # a scenario file's name, a dict of its tables, or a loaded Scenario
     ScenarioLike: TypeAlias = Scenario | str | os.PathLike[str] | Mapping[str, Any]
 ENGINES = ("step", "fast")
+BRIDGE_FILE_KEYS = (
+    "file",
+    "stiffness",
+    "mass",
+    "damping_matrix",
+    "nodes",
+    "dofs",
+    "modes",
+    "shapes",
+    "script",
+)
 
 
 class RailvbiWarning(UserWarning):
@@ -249,6 +260,13 @@ def _scenario_file(scenario, texts: list[str], tmp: Path, read_raw, dumps) -> tu
     irr = raw.get("irregularity")
     if isinstance(irr, dict) and isinstance(irr.get("path"), str):  # relative to the scenario
         raw["irregularity"] = {**irr, "path": str((base / irr["path"]).resolve())}
+    bridge = raw.get("bridge")
+    if isinstance(bridge, dict):  # the files a bridge table names, relative to the scenario
+        bridge = dict(bridge)
+        for key in BRIDGE_FILE_KEYS:
+            if isinstance(bridge.get(key), str):
+                bridge[key] = str((base / bridge[key]).resolve())
+        raw["bridge"] = bridge
     path = tmp / "scenario.toml"
     path.write_text(dumps(raw), encoding="utf-8")
     return path, texts
@@ -281,6 +299,27 @@ def modes(
         if hunting:
             report["hunting"] = hunting_report(sc)
     return report
+
+
+def export_bridge(
+    scenario: ScenarioLike,
+    out: str | os.PathLike[str],
+    format: str = "toml",
+    overrides: Mapping[str, Any] | Iterable[str] | None = None,
+) -> list[str]:
+    """Write the scenario's built bridge out, as ``railvbi bridge export`` does: ``format``
+    "toml" (a copy of the scenario with the bridge as an explicit frame table: the same modes,
+    bit for bit), "opensees" (an OpenSeesPy script) or "matrices" (the folder ``out`` with K.mtx,
+    M.mtx, C.mtx, dofs.csv, nodes.csv and a scenario.toml that reads them). Returns the
+    warnings (also issued as :class:`RailvbiWarning`): the mass conventions an OpenSees script
+    cannot follow (docs/guide/bridges.md)."""
+    from railvbi.analysis.bridge_export import export_bridge as export
+
+    sc = _scenario(scenario, overrides)
+    found = export(sc, format, out)
+    for w in found:
+        warnings.warn(w, RailvbiWarning, stacklevel=2)
+    return found
 
 
 def train(

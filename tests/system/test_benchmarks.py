@@ -31,6 +31,7 @@ CASES = {
     "bench_before_after.py": "iterative/llm",
     "bench_setup.py": "rebuilt/kept",
     "bench_hosts.py": "run/floor",
+    "bench_large_matrices.py": "peak memory / dense K",
 }
 # shared modules, and the container benchmark (run by tests/system/test_containers.py, which
 # builds the image it needs)

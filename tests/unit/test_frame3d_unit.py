@@ -126,8 +126,8 @@ def test_supports_accept_names_bools_and_keywords_and_springs_add_stiffness():
 
 
 def test_bad_input_raises_frame_input_error():
-    """Unconnected free nodes, zero-length elements, bad sections and tracks off the x axis are
-    rejected with FrameInputError."""
+    """Unconnected free nodes, zero-length elements, bad sections and vertical tracks are rejected
+    with FrameInputError (a track in any other direction is a track: docs/formulation.md §15)."""
     nodes = np.c_[[0.0, 1.0, 2.0], np.zeros(3), np.zeros(3)]
     with pytest.raises(FrameInputError, match="node 2"):
         build_frame(nodes, [[0, 1]], SEC, {0: "fixed"})
@@ -135,9 +135,9 @@ def test_bad_input_raises_frame_input_error():
         build_frame(nodes, [[0, 1], [1, 1]], SEC, {0: "fixed"})
     with pytest.raises(FrameInputError, match="Iy"):
         Section(E=1.0, G=1.0, rho=1.0, A=1.0, Iy=0.0, Iz=1.0, J=1.0)
-    skew = np.c_[[0.0, 1.0, 2.0], [0.0, 0.5, 1.0], np.zeros(3)]
-    with pytest.raises(FrameInputError, match="straight along"):
-        build_frame(skew, [[0, 1], [1, 2]], SEC, {0: "fixed"}, track=[0, 1, 2])
+    column = np.c_[np.zeros(3), np.zeros(3), [0.0, 1.0, 2.0]]
+    with pytest.raises(FrameInputError, match="vertical"):
+        build_frame(column, [[0, 1], [1, 2]], SEC, {0: "fixed"}, track=[0, 1, 2])
     with pytest.raises(FrameInputError, match="not joined"):
         build_frame(nodes, [[0, 1], [1, 2]], SEC, {0: "fixed"}, track=[0, 2])
     with pytest.raises(FrameInputError, match="parallel"):

@@ -11,6 +11,8 @@ KERNELS = [
     "railvbi.analysis.run",
     "railvbi.bridge.beam",
     "railvbi.bridge.solver",
+    "railvbi.bridge.track_line",
+    "railvbi.bridge.imported",
     "railvbi.vehicle.models",
     "railvbi.vehicle.solver",
     "railvbi.interface.llm",

@@ -23,6 +23,7 @@ JUDGES = {
     "mkdocs-autorefs": "cross-references of the docs (an unresolved one fails --strict)",
     "pymdown-extensions": "the Markdown extensions the docs use",
     "markdown": "the Markdown the docs are rendered with",
+    "openseespy": "tests/verification/test_bridge_import.py: the modes OpenSees computes",
 }
 
 _REQ = re.compile(r"^\s*([A-Za-z0-9][A-Za-z0-9._-]*)\s*(\[[^\]]*\])?\s*(.*)$")

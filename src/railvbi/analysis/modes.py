@@ -78,20 +78,72 @@ def hunting_report(sc: Scenario) -> list[dict]:
     return out
 
 
+SHAPES_NOTE = (
+    "mass-normalised mode shapes (phi^T M phi = 1) at the track nodes, per mode: u, v, w [m] and "
+    "rx, ry, rz [rad] along and about the global axes (2D beams: w and ry = -dw/dx)"
+)
+
+
+def _track_report(full, shapes: np.ndarray) -> dict:
+    """The track nodes and the mode shapes there (``--json``: ``bridge.track``)."""
+    from railvbi.bridge.frame3d import DOF_NAMES
+
+    nodes = np.asarray(full.track_nodes)
+    ids = getattr(full, "node_ids", None)
+    ids = nodes if ids is None else np.asarray(ids)[nodes]
+    points = full.track_line.points
+    return {
+        "note": SHAPES_NOTE,
+        "nodes": [int(i) for i in ids],
+        "s_m": [float(v) for v in full.track_line.s_nodes],
+        "coordinates_m": [[float(c) for c in p] for p in points],
+        "shapes": [
+            {name: [float(v) for v in mode[:, k]] for k, name in enumerate(DOF_NAMES)} for mode in shapes
+        ],
+    }
+
+
+def _beam_track_report(beam, n: int) -> dict:
+    """The 2D beam's nodes and its mode shapes there (w, ry = -dw/dx)."""
+    from railvbi.bridge.beam import modes
+
+    _, phi = modes(beam.M, beam.K, n)
+    free = beam.dof_map >= 0
+    out = []
+    for j in range(phi.shape[1]):
+        nodal = np.zeros(beam.dof_map.shape)
+        nodal[free] = phi[beam.dof_map[free], j]
+        out.append({"w": [float(v) for v in nodal[:, 0]], "ry": [float(-v) for v in nodal[:, 1]]})
+    return {
+        "note": SHAPES_NOTE,
+        "nodes": list(range(beam.x_nodes.size)),
+        "s_m": [float(v) for v in beam.x_nodes],
+        "coordinates_m": [[float(x), 0.0, 0.0] for x in beam.x_nodes],
+        "shapes": out,
+    }
+
+
 def scenario_modes(sc: Scenario, count: int = 6) -> dict:
     """Bridge frequencies (``count`` lowest) and vehicle modes of scenario ``sc``."""
     bridge = sc.build_bridge()
     train = sc.build_train()
-    if sc.bridge["kind"] == "frame3d":
-        from railvbi.bridge.frame3d import describe_modes
+    if sc.is_3d:
+        from railvbi.bridge.frame3d import describe_and_shapes
 
-        modes = describe_modes(getattr(bridge, "full", bridge), count)
+        full = getattr(bridge, "full", bridge)
+        modes, shapes = describe_and_shapes(bridge, count)
         freqs = [float(f) for f, _ in modes]
         kinds = [str(k) for _, k in modes]
+        track = _track_report(full, shapes)
     else:
         freqs, kinds = natural_frequencies(bridge.M, bridge.K, count).tolist(), None
+        track = _beam_track_report(getattr(bridge, "full", bridge), len(freqs))
     return {
-        "bridge": {"frequencies_hz": freqs, **({"mode_types": kinds} if kinds else {})},
+        "bridge": {
+            "frequencies_hz": freqs,
+            **({"mode_types": kinds} if kinds else {}),
+            "track": track,
+        },
         "vehicles": [
             {"index": k, "kind": tv.model.kind, "modes": vehicle_modes(_rigid_lateral(sc, k, tv.model))}
             for k, tv in enumerate(train.vehicles)

@@ -98,14 +98,17 @@ def _range(rule: str, key: str, value: float, label: str = "") -> list[Finding]:
 def _track_element_length(sc: Scenario) -> float:
     """Shortest element along the track [m]."""
     b = sc.bridge
-    if b["kind"] != "frame3d" or b["generator"] == "box_girder":
+    if b["kind"] == "beam" or b.get("generator") == "box_girder":
         return min(b["spans"]) / b["elements_per_span"]
     if b["generator"] == "arch":
         tied = b["arch_kind"] == "tied"
         n_p = int(b.get("n_panels", 30 if tied else 16))
         return float(b["span"]) / (n_p * (4 if tied else 6))
-    x = np.sort(np.asarray([b["nodes"][i][0] for i in b["track"]], dtype=float))
-    return float(np.diff(x).min())
+    if "_points" in b:  # imported bridges: the track nodes' coordinates
+        points = np.asarray(b["_points"], dtype=float)
+    else:
+        points = np.asarray([b["nodes"][i] for i in b["track"]], dtype=float)
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).min())
 
 
 def _track_sections(sc: Scenario) -> list[tuple[str, dict]]:
@@ -233,7 +236,7 @@ def plausibility(sc: Scenario) -> list[Finding]:
                 )
             )
     # values far outside the usual range of their quantity
-    if b["kind"] != "frame3d":
+    if b["kind"] == "beam":
         out += _range("mass-per-length", "bridge.mass", b["mass"], "bridge mass per length")
         out += _range("bending-stiffness", "bridge.EI", b["EI"], "bridge bending stiffness")
     for key, sec in _track_sections(sc):

@@ -79,7 +79,7 @@ def damping_report(sc: Scenario, model=None) -> dict:
     from railvbi.scenario.damping import damping_statement
 
     b = sc.bridge
-    if b["kind"] == "frame3d":
+    if sc.is_3d:
         out: dict = {"statement": damping_statement(b)}
         model = model if model is not None else sc.build_bridge()
         zeta = getattr(model, "damping_ratios", None)
@@ -119,11 +119,10 @@ def bridge_vertical_frequencies(sc: Scenario, model=None, n: int = 3) -> tuple[f
     """The ``n`` lowest vertical natural frequencies of the scenario's bridge [Hz] (3D bridges:
     the modes typed vertical at the deck by ``railvbi.bridge.frame3d.describe_modes``)."""
     model = model if model is not None else sc.build_bridge()
-    if sc.bridge["kind"] == "frame3d":
+    if sc.is_3d:
         from railvbi.bridge.frame3d import describe_modes
 
-        full = getattr(model, "full", model)
-        modes = describe_modes(full, max(4 * n, 12))
+        modes = describe_modes(model, max(4 * n, 12))
         vert = [f for f, kind in modes if kind.startswith("vertical")]
         f = vert[:n] if len(vert) >= n else [f for f, _ in modes][:n]
         return tuple(float(x) for x in f)

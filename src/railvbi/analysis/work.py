@@ -132,6 +132,8 @@ def bridge_size(sc: Scenario) -> tuple[int, int, int]:
     """(free DOFs, track DOFs, half-bandwidth) of the bridge model as it will be built, estimated
     from the scenario's bridge table without building it (upper estimates)."""
     b = sc.bridge
+    if b["kind"] in ("matrices", "modes", "opensees"):
+        return _imported_size(b)
     if b["kind"] != "frame3d":
         n_el = len(b["spans"]) * b["elements_per_span"]
         n = 2 * (n_el + 1) - (len(b["spans"]) + 1)
@@ -152,6 +154,22 @@ def bridge_size(sc: Scenario) -> tuple[int, int, int]:
     else:
         n, track, band = 6 * len(b["nodes"]), 6 * len(b["track"]), 150
     return n, track, min(band, n)
+
+
+def _imported_size(b: dict) -> tuple[int, int, int]:
+    """(DOFs, track DOFs, half-bandwidth) of an imported bridge: the matrices' size (their header
+    is read when the scenario is), the number of modes, or the OpenSees model's nodes (6 DOFs
+    each; equations of method "matrices")."""
+    track = 6 * len(b["track"])
+    if b["kind"] == "modes":
+        n = int(b["_frequencies"].size)
+        return n, n, n
+    if b["kind"] == "matrices":
+        n = int(b["_dof_map"].max()) + 1
+        return n, min(track, n), min(n, 300)
+    data = b["_opensees"]
+    n = int(data["n"]) if "n" in data else 6 * len(data["nodes"])
+    return n, min(track, n), min(n, 300)
 
 
 def _memory_available() -> float:

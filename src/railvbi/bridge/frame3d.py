@@ -45,12 +45,32 @@ Computers & Structures 47; Hermite cubics when phi = 0), xi = x/l:
 integrated by 4-point Gauss quadrature (exact: the integrands are polynomials of degree 6). At phi = 0
 this is the classical m l/420 [[156, 22l, 54, -13l], ...] matrix of beam.py.
 
-Rail contacts (docs/formulation.md §5)
+Nodal masses, springs, bearings and constraints
+-----------------------------------------------
+Nodal masses add (m_x, m_y, m_z, J_xx, J_yy, J_zz) [kg, kg m^2] to the diagonal of a node's six
+DOFs. Grounded springs add a stiffness to one global DOF. A ``Link`` (a two-node spring or bearing,
+OpenSees ``zeroLength``) with axes R = [x'; y'; z'] and six stiffnesses k resists the relative
+motion of its nodes a, b: K_link = B^T diag(R, R)^T diag(k) diag(R, R) B, B = [-I, I] (no lever arm
+between the nodes: join offset nodes by a rigid link). A ``Constraint`` ties a slave node's DOFs to
+a master's: "rigid" (OpenSees ``rigidLink beam``) u_s = u_m + theta_m x (x_s - x_m),
+theta_s = theta_m; "equal" (OpenSees ``equalDOF``) the named DOFs equal. Constraints are
+eliminated by a transformation U = T q (master-slave elimination: slave DOFs are rows of T that
+combine their master's DOFs, held DOFs empty rows), so K = T^T K_U T and M = T^T M_U T stay
+symmetric and sparse.
+
+Torsional mass: the mass moment of inertia about the element axis per length is (m/A) Ip with
+``torsional_mass = "polar"`` (Ip = Iy + Iz unless given: the polar moment of the section, the
+default) or (m/A) J with ``torsional_mass = "J"`` (the torsion constant: OpenSees's consistent mass,
+``-cMass``, of elasticBeamColumn and ElasticTimoshenkoBeam). For a closed box the two differ by
+Ip/J (1.94^2 on the generators' box girder).
+
+Rail contacts (docs/formulation.md §5, §15)
 ----------------------------
-The track runs along a chain of deck elements straight along +x with local z' = global z (checked at
-build time); the track coordinate is x minus the x of the first track node, from 0 to the length L.
-A rail point at lateral offset e (+y, left) and height h (+z) above the deck spine / shear centre moves
-by
+The track runs along a chain of deck nodes, consecutive ones joined by an element, in any direction
+but vertical; the track coordinate is the arc length along the chain. Rails are rigid offsets of
+the track line, interpolated by the one rule of ``track_line`` (the element's own shape functions in
+its principal axes, projected on the track frame), so for a chain straight along +x with local
+z' = global z a rail point at lateral offset e (+y, left) and height h (+z) moves by
 
     w = N_w . (w1, -theta_y1, w2, -theta_y2) + e (L1 theta_x1 + L2 theta_x2)       direction "z"
     v = N_v . (v1, theta_z1, v2, theta_z2)   - h (L1 theta_x1 + L2 theta_x2)       direction "y"
@@ -63,7 +83,8 @@ contact's column of W^B, so a unit contact force does virtual work equal to the 
 Rows come as ``(dofs, vals)``, each (n_contacts, n_cols), the convention of ``beam.BeamModel``:
 ``(vals * u[dofs]).sum(1)`` is the rail displacement; held DOFs are mapped to index 0 with value 0, and
 positions off the deck (x < 0 or x > L, the rigid approaches) give all-zero rows. ``FrameModel`` rows
-have n_cols = 12 (two nodes x six DOFs); ``ModalModel`` rows are dense over the modal coordinates,
+have n_cols = 12 k (two nodes x six DOFs x the most free DOFs a track DOF depends on: 1 without
+constraints on the track nodes); ``ModalModel`` rows are dense over the modal coordinates,
 n_cols = n_modes with ``dofs[i] = arange(n_modes)``. Both models offer ``interpolation_matrix``, the
 sparse W^B (n_dof, n_contacts) for the same contacts, and ``interpolation(x)``, the vertical centre line
 (e = h = 0), which is what ``beam.BeamModel.interpolation`` is for the 2D beam.
@@ -72,7 +93,7 @@ Bridge-solver protocol (``solver.BridgeSolver``), the same on both models as on 
 ``M``, ``C``, ``K``, ``n_dof``, ``contact_rows(x, kinds, offsets)`` (kinds "z" / "y" per contact,
 lateral offsets, heights = the model's ``rail_height``), ``monitor_rows(x, component)``,
 ``monitor_components`` = ("z", "y") and ``track_dofs`` (free DOFs of the track nodes; every modal
-coordinate for a ModalModel). The solver handles both row widths (12 sparse / n_modes dense) alike.
+coordinate for a ModalModel). The solver handles both row widths (12 k sparse / n_modes dense) alike.
 
 Damping: Rayleigh C = alpha M + beta K with one ratio on the first two modes (the coefficients of
 ``beam.rayleigh_damping``; frequencies from this module's sparse eigensolver, as the dense one in beam.py
@@ -81,14 +102,23 @@ is too slow for thousands of DOFs; a test checks both give the same C).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+import functools
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
 from railvbi.bridge.eigen import check_eigenpairs, lowest_eigenpairs
+from railvbi.bridge.track_line import (
+    TrackLine,
+    TrackLineError,
+    TrackRows,
+    bending_shapes,
+    rows_to_matrix,
+)
 
 DOF_NAMES = ("u", "v", "w", "rx", "ry", "rz")
 """Names of the six DOFs of a node, in their order: translations x, y, z and rotations about x, y, z."""
@@ -100,6 +130,7 @@ _S = np.diag([1.0, -1.0, 1.0, -1.0])  # (w, theta_y) -> (w, dw/dx) plane coordin
 _IDX_V = np.array([1, 5, 7, 11])  # v1, theta_z1, v2, theta_z2
 _IDX_W = np.array([2, 4, 8, 10])  # w1, theta_y1, w2, theta_y2
 DENSE_EIGEN_MAX = 500  # free DOFs up to which the dense eigensolver is used
+TORSIONAL_MASS = ("polar", "J")
 
 
 class FrameInputError(ValueError):
@@ -121,6 +152,7 @@ class Section:
     Ip : polar moment [m^4] for the torsional rotary inertia (m/A) Ip [kg m]; default Iy + Iz
     Asy, Asz : shear areas kappa A [m^2] for shear along y' and z' (Timoshenko); None = Euler-Bernoulli
     rotary_inertia : include the rotary inertia of bending (m/A) I [kg m] in the consistent mass
+    torsional_mass : "polar" ((m/A) Ip, the default) or "J" ((m/A) J, OpenSees's -cMass convention)
     """
 
     E: float
@@ -135,6 +167,7 @@ class Section:
     Asy: float | None = None
     Asz: float | None = None
     rotary_inertia: bool = False
+    torsional_mass: str = "polar"
 
     def __post_init__(self):
         for name in ("E", "G", "A", "Iy", "Iz", "J"):
@@ -146,6 +179,11 @@ class Section:
             value = getattr(self, name)
             if value is not None and not value > 0.0:
                 raise FrameInputError(f"Section.{name} must be positive or None, got {value}")
+        if self.torsional_mass not in TORSIONAL_MASS:
+            raise FrameInputError(
+                f"Section.torsional_mass must be one of {', '.join(TORSIONAL_MASS)}, "
+                f"got {self.torsional_mass!r}"
+            )
 
     @property
     def m(self) -> float:
@@ -159,8 +197,9 @@ class Section:
 
     @property
     def torsional_inertia(self) -> float:
-        """Mass moment of inertia about the element axis per length, (m/A) Ip [kg m]."""
-        return self.m / self.A * self.polar
+        """Mass moment of inertia about the element axis per length [kg m]: (m/A) Ip
+        (``torsional_mass = "polar"``) or (m/A) J (``"J"``, OpenSees's -cMass)."""
+        return self.m / self.A * (self.J if self.torsional_mass == "J" else self.polar)
 
     def phi(self, l: float) -> tuple[float, float]:
         """Shear parameters (phi_y, phi_z) = 12 E (Iz, Iy) / (G (Asy, Asz) l^2) for length ``l`` [m]."""
@@ -171,31 +210,6 @@ class Section:
 
 # --------------------------------------------------------------------------------------------------
 # element
-
-
-def bending_shapes(xi, l, phi) -> tuple[np.ndarray, np.ndarray]:
-    """Shape functions of one bending plane (module docstring) at ``xi`` in [0, 1].
-
-    Returns N and Npsi, each (..., 4), on plane coordinates (v1, psi1, v2, psi2) with psi the section
-    rotation (psi = dv/dx for Euler-Bernoulli). ``l`` [m] and ``phi`` [-] broadcast against ``xi``.
-    """
-    xi, l, phi = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (xi, l, phi)))
-    c = 1.0 / (1.0 + phi)
-    x2, x3 = xi * xi, xi * xi * xi
-    N = np.stack(
-        [
-            c * (1 - 3 * x2 + 2 * x3 + phi * (1 - xi)),
-            c * l * (xi - (2 + phi / 2) * x2 + x3 + phi * xi / 2),
-            c * (3 * x2 - 2 * x3 + phi * xi),
-            c * l * (x3 - (1 - phi / 2) * x2 - phi * xi / 2),
-        ],
-        axis=-1,
-    )
-    g = 6 * c * (x2 - xi) / l
-    Npsi = np.stack(
-        [g, c * (3 * x2 - (4 + phi) * xi + 1 + phi), -g, c * (3 * x2 - (2 - phi) * xi)], axis=-1
-    )
-    return N, Npsi
 
 
 def bending_stiffness(EI: float, l: float, phi: float) -> np.ndarray:
@@ -248,6 +262,14 @@ def element_mass(section: Section, l: float) -> np.ndarray:
     return M
 
 
+def default_orientation(ex) -> tuple[float, float, float]:
+    """The default orientation vector of an element along unit ``ex``: global z, or global x for
+    a vertical member (|ex x e_z| < 1e-6)."""
+    if np.linalg.norm(np.cross(ex, (0.0, 0.0, 1.0))) < 1e-6:
+        return (1.0, 0.0, 0.0)
+    return (0.0, 0.0, 1.0)
+
+
 def element_axes(p1, p2, ref=None) -> np.ndarray:
     """Rotation R = [x'; y'; z'] (rows, unit vectors) of an element from ``p1`` to ``p2`` [m].
 
@@ -260,7 +282,7 @@ def element_axes(p1, p2, ref=None) -> np.ndarray:
         raise FrameInputError(f"element from {p1} to {p2} has zero length")
     ex = d / l
     if ref is None or np.all(np.isnan(np.asarray(ref, dtype=float))):
-        ref = (1.0, 0.0, 0.0) if np.linalg.norm(np.cross(ex, (0.0, 0.0, 1.0))) < 1e-6 else (0, 0, 1.0)
+        ref = default_orientation(ex)
     ref = np.asarray(ref, dtype=float)
     ez = ref - (ref @ ex) * ex
     nz = np.linalg.norm(ez)
@@ -316,15 +338,119 @@ def _dof_index(dof) -> int:
 # models
 
 
-def _rows_to_matrix(dofs: np.ndarray, vals: np.ndarray, n_dof: int) -> sp.csc_matrix:
-    """W^B (n_dof, n_contacts) from per-contact rows (dofs, vals)."""
-    n_c, n_cols = dofs.shape
-    cols = np.repeat(np.arange(n_c), n_cols)
-    return sp.csc_matrix((vals.ravel(), (dofs.ravel(), cols)), shape=(n_dof, n_c))
+@dataclass(frozen=True)
+class Link:
+    """A two-node spring or bearing (OpenSees ``zeroLength``; module docstring).
+
+    Attributes
+    ----------
+    a, b : node indices
+    stiffness : six stiffnesses along and about the link axes x', y', z' [N/m x 3, N m/rad x 3]
+        (0: no stiffness in that direction)
+    axes : rows x', y', z' of the link axes (unit, right-handed); None = the global axes
+    """
+
+    a: int
+    b: int
+    stiffness: tuple[float, ...]
+    axes: tuple[tuple[float, ...], ...] | None = None
+
+    def __post_init__(self):
+        k = tuple(float(v) for v in self.stiffness)
+        if len(k) != 6 or not all(np.isfinite(k)) or min(k) < 0.0:
+            raise FrameInputError(f"link {self.a}-{self.b}: six stiffnesses >= 0 are needed, got {k}")
+        object.__setattr__(self, "stiffness", k)
+        if self.axes is not None:
+            R = np.asarray(self.axes, dtype=float)
+            if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9):
+                raise FrameInputError(f"link {self.a}-{self.b}: axes must be three orthonormal rows")
+            object.__setattr__(self, "axes", tuple(tuple(float(v) for v in r) for r in R))
+
+    def matrix(self) -> np.ndarray:
+        """12 x 12 stiffness on (U_a, Theta_a, U_b, Theta_b) in global axes."""
+        R = np.eye(3) if self.axes is None else np.asarray(self.axes)
+        R6 = np.kron(np.eye(2), R)
+        k6 = R6.T @ np.diag(self.stiffness) @ R6
+        return np.block([[k6, -k6], [-k6, k6]])
+
+
+def link_axes(x, y) -> tuple[tuple[float, ...], ...]:
+    """Link axes from a vector ``x`` along x' and a vector ``y`` in the x'-y' plane (OpenSees
+    zeroLength ``-orient x yp``): x' = x/|x|, y' = the part of y normal to x', z' = x' x y'."""
+    ex = np.asarray(x, dtype=float)
+    yp = np.asarray(y, dtype=float)
+    nx = np.linalg.norm(ex)
+    if not nx > 0.0:
+        raise FrameInputError("link axes: x must not be the zero vector")
+    ex = ex / nx
+    ey = yp - (yp @ ex) * ex
+    ny = np.linalg.norm(ey)
+    if not ny > 1e-9 * max(np.linalg.norm(yp), 1e-300):
+        raise FrameInputError(f"link axes: y {tuple(yp)} is parallel to x {tuple(ex)}")
+    ey = ey / ny
+    ez = np.cross(ex, ey)
+    return tuple(tuple(float(v) for v in r) for r in (ex, ey, ez))
+
+
+CONSTRAINT_KINDS = ("rigid", "equal")
 
 
 @dataclass(frozen=True)
-class FrameModel:
+class Constraint:
+    """A multi-point constraint of a slave node to a master node (module docstring).
+
+    kind : "rigid" (rigid link: all six DOFs, with the lever arm) or "equal" (``dofs`` equal)
+    master, slave : node indices
+    dofs : the DOFs tied by "equal" (indices 0..5 or names u v w rx ry rz); "rigid": all six
+    """
+
+    kind: str
+    master: int
+    slave: int
+    dofs: tuple[int | str, ...] = (0, 1, 2, 3, 4, 5)
+
+    def __post_init__(self):
+        if self.kind not in CONSTRAINT_KINDS:
+            raise FrameInputError(
+                f"constraint kind must be one of {', '.join(CONSTRAINT_KINDS)}, got {self.kind!r}"
+            )
+        dofs = tuple(sorted({_dof_index(d) for d in self.dofs}))
+        if self.kind == "rigid":
+            dofs = (0, 1, 2, 3, 4, 5)
+        if not dofs:
+            raise FrameInputError(f"constraint {self.master}-{self.slave}: no DOFs to tie")
+        if int(self.master) == int(self.slave):
+            raise FrameInputError(f"constraint ties node {self.master} to itself")
+        object.__setattr__(self, "dofs", dofs)
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """What a frame was built from, normalized (``build_frame`` arguments): the explicit table a
+    frame is written out as (``railvbi bridge export``), and rebuilt from bit for bit.
+
+    nodes (n, 3) [m]; elements (n_el, 2); sections; section_index (n_el,); orientation (n_el, 3)
+    with NaN rows for the default; held (n_nodes, 6) bool; springs ((node, dof index, k), ...);
+    masses (n_nodes, 6) [kg, kg m^2]; links; constraints; track (node indices, empty: none);
+    rail_height [m]
+    """
+
+    nodes: np.ndarray
+    elements: np.ndarray
+    sections: tuple[Section, ...]
+    section_index: np.ndarray
+    orientation: np.ndarray
+    held: np.ndarray
+    springs: tuple[tuple[int, int, float], ...]
+    masses: np.ndarray
+    links: tuple[Link, ...]
+    constraints: tuple[Constraint, ...]
+    track: np.ndarray
+    rail_height: float
+
+
+@dataclass(frozen=True)
+class FrameModel(TrackRows):
     """A 3D frame assembled and reduced to its free DOFs (module docstring).
 
     Attributes
@@ -335,12 +461,17 @@ class FrameModel:
     sections : the cross-sections
     axes : (n_el, 3, 3) rotation R = [x'; y'; z'] of each element
     dof_map : (n_nodes, 6) index of (u, v, w, theta_x, theta_y, theta_z) among the free DOFs, -1 if held
+        or tied by a constraint to another node's DOFs
     M, K, C : reduced mass [kg], stiffness [N/m] and damping [N s/m] matrices (scipy.sparse CSR)
     damping_ratio : Rayleigh damping ratio on the first two modes [-]
-    track_nodes : node indices of the track line in increasing x (empty if the model has no track)
+    track_nodes : node indices of the track line in the order of travel (empty if no track)
     track_elements : (len(track_nodes) - 1,) element joining each consecutive pair of track nodes
     rail_height : height of the rail heads above the spine / shear centre [m], used by
         ``contact_rows`` (lateral contacts act at the rail head)
+    nodal_to_model : T (6 n_nodes, n_dof), the nodal DOFs U = T u of the free DOFs u (None: the
+        selection ``dof_map``)
+    spec : the normalized inputs (``FrameSpec``; None for a frame assembled otherwise)
+    node_ids : the node numbers of the program the frame came from (None: the indices)
     """
 
     nodes: np.ndarray
@@ -356,9 +487,13 @@ class FrameModel:
     track_nodes: np.ndarray
     track_elements: np.ndarray
     rail_height: float = 0.0
+    nodal_to_model: sp.csr_matrix = field(default=None, repr=False)
+    spec: FrameSpec | None = field(default=None, repr=False, compare=False)
+    node_ids: np.ndarray | None = field(default=None, repr=False, compare=False)
 
-    monitor_components = ("z", "y")
-    """Deck displacement components the bridge solver monitors: vertical, then lateral."""
+    def __post_init__(self):
+        if self.nodal_to_model is None:
+            object.__setattr__(self, "nodal_to_model", selection_map(self.dof_map, self.n_dof))
 
     @property
     def n_dof(self) -> int:
@@ -366,102 +501,16 @@ class FrameModel:
         return self.M.shape[0]
 
     @property
-    def track_dofs(self) -> np.ndarray:
-        """Free DOFs of the track nodes: the DOFs that contacts can load (sorted)."""
-        d = self.dof_map[self.track_nodes].ravel()
-        return np.unique(d[d >= 0])
-
-    def contact_rows(self, x, kinds=None, offsets=None) -> tuple[np.ndarray, np.ndarray]:
-        """W^B rows of the bridge solver's contacts: ``rail_interpolation`` at ``x`` [m] with
-        ``kinds`` "z" / "y" per contact (default all "z"), lateral ``offsets`` [m] (default 0) and
-        the model's ``rail_height``."""
-        x = np.atleast_1d(np.asarray(x, dtype=float))
-        kinds = "z" if kinds is None else np.asarray(kinds)
-        offsets = 0.0 if offsets is None else np.asarray(offsets, dtype=float)
-        return self.rail_interpolation(x, offsets, self.rail_height, kinds)
-
-    def monitor_rows(self, x, component: str = "z") -> tuple[np.ndarray, np.ndarray]:
-        """Rows of the spine displacement ``component`` ("z", "y" or "x") at ``x`` [m]."""
-        return self.monitor_interpolation(x, component)
-
-    @property
     def n_nodes(self) -> int:
         """Number of nodes."""
         return self.nodes.shape[0]
 
-    @property
-    def track_x(self) -> np.ndarray:
-        """Track coordinates of the track nodes [m], starting at 0."""
-        x = self.nodes[self.track_nodes, 0]
-        return x - x[0] if x.size else x
-
-    @property
-    def length(self) -> float:
-        """Length of the track line on the deck [m]."""
-        x = self.track_x
-        return float(x[-1]) if x.size else 0.0
-
-    def rail_interpolation(
-        self, x, offset_y=0.0, height_z=0.0, direction="z"
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Rows of rail points at track positions ``x`` [m]: free-DOF indices and values, each (n, 12).
-
-        Parameters
-        ----------
-        x : track positions [m] (0 at the first track node)
-        offset_y : lateral offset e of each rail point from the spine [m], +y (left); broadcasts
-        height_z : height h of each rail point above the spine / shear centre [m]; broadcasts
-        direction : "z" (vertical), "y" (lateral) or "x" (longitudinal), or one per position
-
-        Rows follow the module docstring's formulas; positions off the deck give zero rows and held DOFs
-        index 0 with value 0, so ``(vals * u[dofs]).sum(1)`` is the rail displacement [m].
-        """
+    @functools.cached_property
+    def track_line(self) -> TrackLine:
+        """The track line (``track_line.TrackLine``): the element's axes and shear parameters."""
         if self.track_nodes.size < 2:
             raise FrameInputError("the model has no track line (build_frame(track=...))")
-        x = np.atleast_1d(np.asarray(x, dtype=float)).ravel()
-        n = x.size
-        e = np.broadcast_to(np.asarray(offset_y, dtype=float), x.shape)
-        h = np.broadcast_to(np.asarray(height_z, dtype=float), x.shape)
-        d = np.broadcast_to(np.asarray(direction), x.shape)
-        bad = ~np.isin(d, ("x", "y", "z"))
-        if bad.any():
-            raise FrameInputError(f"direction must be 'x', 'y' or 'z', got {d[bad][0]!r}")
-        xn = self.track_x
-        on = (x >= 0.0) & (x <= xn[-1])
-        seg = np.clip(np.searchsorted(xn, x, side="right") - 1, 0, xn.size - 2)
-        le = xn[seg + 1] - xn[seg]
-        xi = np.clip((x - xn[seg]) / le, 0.0, 1.0)
-        phis = self._track_phi()[seg]
-        L1, L2 = 1.0 - xi, xi
-        vals = np.zeros((n, 12))
-        z, y, lx = d == "z", d == "y", d == "x"
-        Nw, _ = bending_shapes(xi[z], le[z], phis[z, 1])
-        vals[np.ix_(z, _IDX_W)] = Nw * np.array([1.0, -1.0, 1.0, -1.0])
-        vals[z, 3], vals[z, 9] = e[z] * L1[z], e[z] * L2[z]
-        Nv, _ = bending_shapes(xi[y], le[y], phis[y, 0])
-        vals[np.ix_(y, _IDX_V)] = Nv
-        vals[y, 3], vals[y, 9] = -h[y] * L1[y], -h[y] * L2[y]
-        vals[lx, 0], vals[lx, 6] = L1[lx], L2[lx]
-        vals[lx, 4], vals[lx, 10] = h[lx] * L1[lx], h[lx] * L2[lx]
-        vals[lx, 5], vals[lx, 11] = -e[lx] * L1[lx], -e[lx] * L2[lx]
-        na, nb = self.track_nodes[seg], self.track_nodes[seg + 1]
-        dofs = np.concatenate([self.dof_map[na], self.dof_map[nb]], axis=1)
-        held = dofs < 0
-        vals[held] = 0.0
-        vals[~on] = 0.0
-        return np.where(held, 0, dofs), vals
-
-    def interpolation(self, x) -> tuple[np.ndarray, np.ndarray]:
-        """Vertical rows (n, 12) on the deck centre line (e = h = 0), as ``BeamModel.interpolation``."""
-        return self.rail_interpolation(x, 0.0, 0.0, "z")
-
-    def monitor_interpolation(self, x, direction="z") -> tuple[np.ndarray, np.ndarray]:
-        """Rows (n, 12) of the spine at track positions ``x`` [m] in ``direction`` (e = h = 0)."""
-        return self.rail_interpolation(x, 0.0, 0.0, direction)
-
-    def interpolation_matrix(self, x, offset_y=0.0, height_z=0.0, direction="z") -> sp.csc_matrix:
-        """W^B for contacts at ``x`` (``rail_interpolation`` arguments): sparse (n_dof, n_contacts)."""
-        return _rows_to_matrix(*self.rail_interpolation(x, offset_y, height_z, direction), self.n_dof)
+        return _frame_track_line(self)
 
     def element_length(self, e) -> np.ndarray:
         """Length(s) of element(s) ``e`` [m]."""
@@ -478,17 +527,41 @@ class FrameModel:
         return out
 
     def expand(self, u_free: np.ndarray) -> np.ndarray:
-        """Nodal DOFs (n_nodes, 6) [m, rad] from free-DOF values (held DOFs 0)."""
+        """Nodal DOFs (n_nodes, 6) [m, rad] from free-DOF values (held DOFs 0; constrained DOFs
+        from their masters)."""
         u_free = np.asarray(u_free)
-        out = np.zeros((self.n_nodes, 6) + u_free.shape[1:])
-        free = self.dof_map >= 0
-        out[free] = u_free[self.dof_map[free]]
-        return out
+        U = self.nodal_to_model @ u_free.reshape(u_free.shape[0], -1)
+        return np.asarray(U).reshape((self.n_nodes, 6) + u_free.shape[1:])
+
+
+def selection_map(dof_map: np.ndarray, n_dof: int) -> sp.csr_matrix:
+    """T (dof_map.size, n_dof) with T[i, dof_map.flat[i]] = 1 for the DOFs in the map."""
+    flat = np.asarray(dof_map).ravel()
+    rows = np.flatnonzero(flat >= 0)
+    return sp.csr_matrix((np.ones(rows.size), (rows, flat[rows])), shape=(flat.size, n_dof), dtype=float)
+
+
+def _frame_track_line(frame: FrameModel) -> TrackLine:
+    """The frame's track line: each segment interpolated in its element's principal axes, turned
+    by 180 degrees about z' where the element runs against the direction of travel (so that x'
+    points along the track; the bending planes stay those of the section)."""
+    nodes = frame.track_nodes
+    axes = frame.axes[frame.track_elements].copy()
+    reverse = frame.elements[frame.track_elements, 0] != nodes[:-1]
+    axes[reverse, :2] *= -1.0
+    nodal = 6 * nodes[:, None] + np.arange(6)
+    try:
+        return TrackLine(frame.nodes[nodes], nodal, True, axes, frame._track_phi())
+    except TrackLineError as exc:
+        raise FrameInputError(str(exc)) from None
+
+
+ModelWithTrack = TrackRows
 
 
 @dataclass(frozen=True)
 class ModalModel:
-    """A frame reduced to ``n_modes`` mass-normalized modes: u = Phi q.
+    """A bridge reduced to ``n_modes`` mass-normalized modes: u = Phi q.
 
     M = I, K = diag(omega^2), C = Phi^T C_full Phi (diagonal 2 zeta_i omega_i for Rayleigh damping;
     kept full if it is not diagonal). Interpolation rows are the full model's rows times Phi, dense over
@@ -496,14 +569,15 @@ class ModalModel:
 
     Attributes
     ----------
-    full : the full frame model
+    full : the full model (a FrameModel, a MatrixModel, or the TrackShapes of imported modes:
+        anything with ``rail_interpolation``, ``contact_rows``, ``n_dof`` and ``rail_height``)
     Phi : (full.n_dof, n_modes) mode shapes, Phi^T M Phi = I
     omega : (n_modes,) circular frequencies [rad/s]
     M, K, C : modal matrices (scipy.sparse CSR, n_modes x n_modes) [-, 1/s^2, 1/s]
     damping_ratios : zeta_i = C_ii / (2 omega_i) [-]
     """
 
-    full: FrameModel
+    full: TrackRows
     Phi: np.ndarray
     omega: np.ndarray
     M: sp.csr_matrix
@@ -521,7 +595,7 @@ class ModalModel:
         """Number of modes."""
         return self.Phi.shape[1]
 
-    monitor_components = FrameModel.monitor_components
+    monitor_components = TrackRows.monitor_components
 
     @property
     def track_dofs(self) -> np.ndarray:
@@ -532,6 +606,11 @@ class ModalModel:
     def rail_height(self) -> float:
         """Height of the rail heads above the spine [m] (of the full model)."""
         return self.full.rail_height
+
+    @property
+    def length(self) -> float:
+        """Arc length of the track line [m] (of the full model)."""
+        return self.full.length
 
     def contact_rows(self, x, kinds=None, offsets=None) -> tuple[np.ndarray, np.ndarray]:
         """Modal W^B rows of the bridge solver's contacts (``FrameModel.contact_rows`` times Phi)."""
@@ -544,7 +623,7 @@ class ModalModel:
 
     def _modal_rows(self, dofs_f, vals_f) -> tuple[np.ndarray, np.ndarray]:
         """Full-model rows times Phi: dense (n, n_modes) values over dofs arange(n_modes)."""
-        rows = _rows_to_matrix(dofs_f, vals_f, self.full.n_dof).T.tocsr()
+        rows = rows_to_matrix(dofs_f, vals_f, self.Phi.shape[0]).T.tocsr()
         vals = np.asarray(rows @ self.Phi)
         return np.broadcast_to(np.arange(self.n_modes), vals.shape).copy(), vals
 
@@ -568,7 +647,7 @@ class ModalModel:
 
     def interpolation_matrix(self, x, offset_y=0.0, height_z=0.0, direction="z") -> sp.csc_matrix:
         """W^B (n_modes, n_contacts), dense content stored sparse."""
-        return _rows_to_matrix(*self.rail_interpolation(x, offset_y, height_z, direction), self.n_dof)
+        return rows_to_matrix(*self.rail_interpolation(x, offset_y, height_z, direction), self.n_dof)
 
     def expand(self, q: np.ndarray) -> np.ndarray:
         """Free-DOF displacements Phi q of the full model [m, rad]."""
@@ -592,6 +671,9 @@ def build_frame(
     orientation=None,
     track=None,
     rail_height: float = 0.0,
+    masses: Mapping | Iterable | None = None,
+    links: Iterable[Link] = (),
+    constraints: Iterable[Constraint] = (),
 ) -> FrameModel | ModalModel:
     """Assemble a 3D frame and reduce it to its free DOFs.
 
@@ -607,9 +689,14 @@ def build_frame(
     modal : number of modes to reduce to (returns ``reduce_modal(frame, modal)``); None = full model
     section_index : (n_el,) section of each element (default all 0)
     orientation : (n_el, 3) orientation vectors (module docstring), rows of NaN (or None) = default
-    track : node indices of the track line in increasing x, consecutive nodes joined by elements
-        straight along +x with local z' = global z (None: no track line)
+    track : node indices of the track line in the order of travel, consecutive nodes joined by
+        elements (None: no track line)
     rail_height : height of the rail heads above the spine [m] for ``contact_rows``
+    masses : nodal masses: node -> (m_x, m_y, m_z, J_xx, J_yy, J_zz) [kg, kg m^2] (or an iterable
+        of (node, values) pairs; values add up)
+    links : two-node springs / bearings (``Link``)
+    constraints : rigid links and equal-DOF constraints (``Constraint``), eliminated (module
+        docstring); a slave may not be a master or be held, nor be tied twice in one DOF
     """
     nodes = np.asarray(nodes, dtype=float)
     if nodes.ndim != 2 or nodes.shape[1] != 3:
@@ -625,6 +712,7 @@ def build_frame(
     refs = [None] * n_el if orientation is None else list(orientation)
     if len(refs) != n_el:
         raise FrameInputError(f"orientation needs one vector per element ({n_el}), got {len(refs)}")
+    refs = [None if r is None or np.isnan(np.asarray(r, dtype=float)).any() else r for r in refs]
 
     axes = np.empty((n_el, 3, 3))
     rows, cols, kv, mv = [], [], [], []
@@ -648,33 +736,82 @@ def build_frame(
         if not 0 <= int(node) < n_nodes:
             raise FrameInputError(f"support at node {node} out of range")
         held[int(node)] |= _held_mask(spec)
+    spring_list = []
     for node, dof, k in springs:
+        if not 0 <= int(node) < n_nodes:
+            raise FrameInputError(f"spring at node {node} out of range")
+        spring_list.append((int(node), _dof_index(dof), float(k)))
         rows.append(np.array([6 * int(node) + _dof_index(dof)]))
         cols.append(rows[-1])
         kv.append(np.array([float(k)]))
         mv.append(np.array([0.0]))
+    mass = _nodal_masses(masses, n_nodes)
+    for node in np.flatnonzero(mass.any(axis=1)):
+        d = 6 * int(node) + np.arange(6)
+        rows.append(d)
+        cols.append(d)
+        kv.append(np.zeros(6))
+        mv.append(mass[node])
+    links = tuple(links)
+    for lk in links:
+        for node in (lk.a, lk.b):
+            if not 0 <= int(node) < n_nodes:
+                raise FrameInputError(f"link at node {node} out of range")
+        gd = np.concatenate([6 * int(lk.a) + np.arange(6), 6 * int(lk.b) + np.arange(6)])
+        rr, cc = np.meshgrid(gd, gd, indexing="ij")
+        rows.append(rr.ravel())
+        cols.append(cc.ravel())
+        kv.append(lk.matrix().ravel())
+        mv.append(np.zeros(144))
     n_full = 6 * n_nodes
     cat = (lambda parts: np.concatenate(parts)) if rows else (lambda parts: np.zeros(0))
     r_all, c_all = cat(rows).astype(int), cat(cols).astype(int)
     K_full = sp.csr_matrix((cat(kv), (r_all, c_all)), shape=(n_full, n_full))
     M_full = sp.csr_matrix((cat(mv), (r_all, c_all)), shape=(n_full, n_full))
 
-    free = np.flatnonzero(~held.ravel())
-    dof_map = -np.ones(n_full, dtype=int)
-    dof_map[free] = np.arange(free.size)
+    constraints = tuple(constraints)
+    if constraints:
+        T_all, free = _constraint_map(nodes, held, constraints)
+        dof_map = -np.ones(n_full, dtype=int)
+        dof_map[free] = np.arange(free.size)
+        T_map = sp.csr_matrix(T_all[:, free])
+        K = T_map.T @ K_full @ T_map
+        M = T_map.T @ M_full @ T_map
+        K = sp.csr_matrix(0.5 * (K + K.T))
+        M = sp.csr_matrix(0.5 * (M + M.T))
+    else:
+        free = np.flatnonzero(~held.ravel())
+        dof_map = -np.ones(n_full, dtype=int)
+        dof_map[free] = np.arange(free.size)
+        T_map = None
+        K = sp.csr_matrix(K_full[free][:, free])
+        M = sp.csr_matrix(M_full[free][:, free])
     dof_map = dof_map.reshape(n_nodes, 6)
-    K = sp.csr_matrix(K_full[free][:, free])
-    M = sp.csr_matrix(M_full[free][:, free])
-    for name, mat in (("stiffness", K), ("mass", M)):
-        zero = np.flatnonzero(np.abs(mat.diagonal()) == 0.0)
-        if zero.size:
-            node, dof = divmod(int(free[zero[0]]), 6)
-            raise FrameInputError(
-                f"free DOF {DOF_NAMES[dof]} of node {node} has no {name} (unconnected or massless);"
-                " hold it or attach it"
-            )
+    zero = np.flatnonzero(np.abs(K.diagonal()) == 0.0)
+    if zero.size:
+        node, dof = divmod(int(free[zero[0]]), 6)
+        raise FrameInputError(
+            f"free DOF {DOF_NAMES[dof]} of node {node} has no stiffness (unconnected);"
+            " hold it or attach it"
+        )
 
-    track_nodes, track_elements = _track_line(nodes, elements, axes, track)
+    track_nodes, track_elements = _track_chain(nodes, elements, track)
+    spec = FrameSpec(
+        nodes=nodes,
+        elements=elements,
+        sections=sections,
+        section_index=sec_idx,
+        orientation=np.array(
+            [np.full(3, np.nan) if r is None else np.asarray(r, dtype=float) for r in refs]
+        ).reshape(n_el, 3),
+        held=held,
+        springs=tuple(spring_list),
+        masses=mass,
+        links=links,
+        constraints=constraints,
+        track=track_nodes,
+        rail_height=float(rail_height),
+    )
     frame = FrameModel(
         nodes=nodes,
         elements=elements,
@@ -684,25 +821,135 @@ def build_frame(
         dof_map=dof_map,
         M=M,
         K=K,
-        C=rayleigh_damping(M, K, float(damping_ratio)),
+        C=sp.csr_matrix(M.shape),
         damping_ratio=float(damping_ratio),
         track_nodes=track_nodes,
         track_elements=track_elements,
         rail_height=float(rail_height),
+        nodal_to_model=T_map,  # None: the selection of dof_map
+        spec=spec,
     )
+    if track_nodes.size:
+        frame.track_line  # noqa: B018 - checks the track geometry now, not at the first row
+        check_track_mass(frame, track_nodes, frame.n_nodes)
+    if damping_ratio:
+        frame = _with_c(frame, rayleigh_damping(M, K, float(damping_ratio)))
     return frame if modal is None else reduce_modal(frame, int(modal))
 
 
-def _track_line(nodes, elements, axes, track) -> tuple[np.ndarray, np.ndarray]:
-    """Track nodes and the elements joining them; checks that the line runs straight along +x."""
+def _with_c(frame: FrameModel, C) -> FrameModel:
+    from dataclasses import replace
+
+    return replace(frame, C=sp.csr_matrix(C))
+
+
+def check_track_mass(model, track_nodes, n_nodes: int, name=None) -> None:
+    """Refuse track nodes whose DOFs carry no mass (``FrameInputError``): a contact there would
+    load DOFs without inertia. ``model`` has ``nodal_to_model`` and ``M``; ``name(node)`` shows
+    a node (default its index)."""
+    T = model.nodal_to_model
+    d = model.M.diagonal()
+    for node in track_nodes:
+        for k in range(6):
+            r = 6 * int(node) + k
+            cols = T.indices[T.indptr[r] : T.indptr[r + 1]]
+            if cols.size and not (d[cols] > 0.0).all():
+                shown = name(node) if name is not None else node
+                raise FrameInputError(
+                    f"DOF {DOF_NAMES[k]} of track node {shown} has no mass: a contact there would load "
+                    "a massless DOF (give the deck elements a consistent mass, OpenSees -cMass, or "
+                    "the node a nodal mass)"
+                )
+
+
+def _nodal_masses(masses, n_nodes: int) -> np.ndarray:
+    """(n_nodes, 6) nodal masses from a mapping or (node, values) pairs; values add up."""
+    out = np.zeros((n_nodes, 6))
+    if masses is None:
+        return out
+    items = masses.items() if isinstance(masses, Mapping) else masses
+    for node, values in items:
+        if not 0 <= int(node) < n_nodes:
+            raise FrameInputError(f"nodal mass at node {node} out of range")
+        v = np.asarray(values, dtype=float).ravel()
+        if v.size == 1:
+            v = np.r_[np.repeat(v, 3), np.zeros(3)]
+        if v.size != 6 or not np.isfinite(v).all() or (v < 0).any():
+            raise FrameInputError(
+                f"nodal mass at node {node}: (m_x, m_y, m_z, J_xx, J_yy, J_zz) >= 0 (or one mass m "
+                f"for the three translations) are needed, got {tuple(v)}"
+            )
+        out[int(node)] += v
+    return out
+
+
+def _constraint_map(
+    nodes: np.ndarray, held: np.ndarray, constraints
+) -> tuple[sp.csc_matrix, np.ndarray]:
+    """U = T_all q over every nodal DOF (6 n_nodes columns, one per independent DOF) and the
+    independent DOFs that are not held (``free``). Slave DOFs are rows combining their master's."""
+    n_full = held.size
+    slave_of = -np.ones(n_full, dtype=int)  # the constraint that ties each DOF
+    for c, con in enumerate(constraints):
+        for node in (con.master, con.slave):
+            if not 0 <= int(node) < nodes.shape[0]:
+                raise FrameInputError(f"constraint at node {node} out of range")
+        for k in con.dofs:
+            r = 6 * int(con.slave) + k
+            if slave_of[r] >= 0:
+                raise FrameInputError(
+                    f"DOF {DOF_NAMES[k]} of node {con.slave} is tied by two constraints"
+                )
+            if held.ravel()[r]:
+                raise FrameInputError(
+                    f"DOF {DOF_NAMES[k]} of node {con.slave} is both held and tied to node "
+                    f"{con.master}: hold the master instead"
+                )
+            slave_of[r] = c
+    indep = np.flatnonzero(slave_of < 0)
+    rows: list[int] = list(indep)
+    cols: list[int] = list(indep)
+    vals: list[float] = [1.0] * indep.size
+    for r in np.flatnonzero(slave_of >= 0):
+        con = constraints[slave_of[r]]
+        k = int(r) % 6
+        m = 6 * int(con.master)
+        tied = slave_of[m : m + 6]
+        if (tied >= 0).any():
+            raise FrameInputError(
+                f"node {con.master} is the master of node {con.slave} but itself tied to node "
+                f"{constraints[tied[tied >= 0][0]].master} (a chain of constraints): tie node "
+                f"{con.slave} to that node directly"
+            )
+        rows.append(int(r))
+        cols.append(m + k)
+        vals.append(1.0)
+        if con.kind == "rigid" and k < 3:  # u_s = u_m + theta_m x d = u_m - skew(d) theta_m
+            d = nodes[con.slave] - nodes[con.master]
+            skew = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
+            for j in range(3):
+                if skew[k, j] != 0.0:
+                    rows.append(int(r))
+                    cols.append(m + 3 + j)
+                    vals.append(-skew[k, j])
+    T_all = sp.csc_matrix((vals, (rows, cols)), shape=(n_full, n_full))
+    independent = slave_of < 0
+    free = np.flatnonzero(independent & ~held.ravel())
+    return T_all, free
+
+
+def _track_chain(nodes, elements, track) -> tuple[np.ndarray, np.ndarray]:
+    """Track nodes and the elements joining them (any direction; the geometry is checked by the
+    track line)."""
     if track is None:
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
     track = np.asarray(track, dtype=int)
     if track.size < 2:
         raise FrameInputError("a track line needs at least two nodes")
-    span = float(np.ptp(nodes[track, 0]))
-    if not np.allclose(nodes[track, 1:], nodes[track[0], 1:], atol=1e-9 * max(1.0, span)):
-        raise FrameInputError("the track line must be straight along x (constant y and z)")
+    if track.min() < 0 or track.max() >= nodes.shape[0]:
+        raise FrameInputError("track node index out of range")
+    if np.unique(track).size != track.size:
+        raise FrameInputError("the track line repeats a node")
     lookup: dict[tuple[int, int], int] = {}
     for e, (a, b) in enumerate(elements):
         lookup.setdefault((int(a), int(b)), e)
@@ -712,11 +959,6 @@ def _track_line(nodes, elements, axes, track) -> tuple[np.ndarray, np.ndarray]:
         found = lookup.get((int(a), int(b)))
         if found is None:
             raise FrameInputError(f"track nodes {a} and {b} are not joined by an element")
-        d = nodes[b] - nodes[a]
-        if not (d[0] > 0 and np.allclose(d[1:], 0.0, atol=1e-9 * d[0])):
-            raise FrameInputError(f"track segment {a}-{b} must run straight along +x")
-        if not np.allclose(np.abs(axes[found][2]), (0.0, 0.0, 1.0), atol=1e-9):
-            raise FrameInputError(f"track element {found} must have its local z' along global z")
         els.append(found)
     return track, np.array(els, dtype=int)
 
@@ -735,7 +977,11 @@ def lowest_modes(M, K, n: int) -> tuple[np.ndarray, np.ndarray]:
     size = M.shape[0]
     n = min(int(n), size)
     if size <= DENSE_EIGEN_MAX or n >= size - 1:
-        w2, phi = sla.eigh(K.toarray(), M.toarray(), subset_by_index=[0, n - 1])
+        Kd, Md = _dense(K), _dense(M)
+        try:
+            w2, phi = sla.eigh(Kd, Md, subset_by_index=[0, n - 1])
+        except np.linalg.LinAlgError:  # M singular (massless DOFs): the pencil (M, K + M)
+            w2, phi = _singular_mass_modes(Kd, Md, n)
     else:
         w2, phi = lowest_eigenpairs(K, M, n, sigma=-1.0)
         phi /= np.sqrt(np.einsum("ij,ij->j", phi, M @ phi))
@@ -743,6 +989,26 @@ def lowest_modes(M, K, n: int) -> tuple[np.ndarray, np.ndarray]:
     big = np.argmax(np.abs(phi), axis=0)
     phi *= np.sign(phi[big, np.arange(phi.shape[1])])
     return np.maximum(w2, 0.0), phi
+
+
+def _dense(A) -> np.ndarray:
+    return A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float)
+
+
+def _singular_mass_modes(K: np.ndarray, M: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``n`` lowest modes when M is only semi-definite (massless DOFs): M phi = mu (K + M) phi
+    with K + M definite, omega^2 = 1/mu - 1 (massless DOFs: mu = 0, omega infinite, never among
+    the lowest); phi scaled to phi^T M phi = 1."""
+    size = K.shape[0]
+    mu, phi = sla.eigh(M, K + M, subset_by_index=[size - n, size - 1])
+    mu, phi = mu[::-1], phi[:, ::-1]
+    if not (mu > 0).all():
+        raise np.linalg.LinAlgError(
+            f"the bridge has fewer than {n} modes with mass ({int((mu > 0).sum())})"
+        )
+    w2 = 1.0 / mu - 1.0
+    phi = phi / np.sqrt(np.einsum("ij,ij->j", phi, M @ phi))
+    return w2, phi
 
 
 def rayleigh_damping(M, K, ratio: float) -> sp.csr_matrix:
@@ -756,8 +1022,9 @@ def rayleigh_damping(M, K, ratio: float) -> sp.csr_matrix:
     return sp.csr_matrix(alpha * M + beta * K)
 
 
-def modes(model: FrameModel | ModalModel, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The ``n`` lowest natural frequencies [Hz] and mass-normalized mode shapes (n_dof, n)."""
+def modes(model, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``n`` lowest natural frequencies [Hz] and mass-normalized mode shapes (n_dof, n) of a
+    full model (frame, matrices: anything with M and K) or a modal one (identity shapes)."""
     if isinstance(model, ModalModel):
         order = np.argsort(model.omega)[:n]
         return model.omega[order] / (2 * np.pi), np.eye(model.n_modes)[:, order]
@@ -765,14 +1032,15 @@ def modes(model: FrameModel | ModalModel, n: int) -> tuple[np.ndarray, np.ndarra
     return np.sqrt(w2) / (2 * np.pi), phi
 
 
-def natural_frequencies(model: FrameModel | ModalModel, n: int) -> np.ndarray:
-    """The ``n`` lowest natural frequencies [Hz] of a frame or modal model."""
+def natural_frequencies(model, n: int) -> np.ndarray:
+    """The ``n`` lowest natural frequencies [Hz] of a frame, matrix or modal model."""
     return modes(model, n)[0]
 
 
-def reduce_modal(model: FrameModel, n: int) -> ModalModel:
-    """Reduce ``model`` to its ``n`` lowest mass-normalized modes (ModalModel docstring)."""
-    w2, Phi = lowest_modes(model.M, model.K, n)
+def reduce_modal(model, n: int, modes: tuple[np.ndarray, np.ndarray] | None = None) -> ModalModel:
+    """Reduce ``model`` (a FrameModel or a MatrixModel) to its ``n`` lowest mass-normalized modes
+    (ModalModel docstring); ``modes``: those modes (omega^2, Phi) if already computed."""
+    w2, Phi = lowest_modes(model.M, model.K, n) if modes is None else modes
     omega = np.sqrt(w2)
     Cm = Phi.T @ (model.C @ Phi)
     Cm = 0.5 * (Cm + Cm.T)
@@ -796,15 +1064,17 @@ def reduce_modal(model: FrameModel, n: int) -> ModalModel:
 
 
 MODE_TYPES = ("longitudinal", "lateral", "vertical", "torsional")
+RAIL_LEVER = 0.75  # [m]: twist weighed as the rails see it, e theta at e = 0.75 m (imported shapes)
 
 
-def mode_participation(model: FrameModel, Phi: np.ndarray, nodes=None) -> np.ndarray:
+def mode_participation(model, Phi: np.ndarray, nodes=None) -> np.ndarray:
     """Share of each mode's kinetic energy (diagonal mass) in u, v, w and theta_x at ``nodes``.
 
     Returns (n_modes, 5): the shares of (longitudinal u, lateral v, vertical w, torsional theta_x) at
     ``nodes`` (default the track nodes), normalized to sum to 1, and in the last column the fraction
     of the mode's whole kinetic energy that these four carry there (small for local modes of ribs,
     hangers or columns). Bending rotations theta_y, theta_z are left out: they follow w and v.
+    ``model``: a FrameModel or a MatrixModel (global axes: on a track along +x, u is along it).
     """
     nodes = model.track_nodes if nodes is None else np.asarray(nodes, dtype=int)
     d = model.M.diagonal()
@@ -821,22 +1091,74 @@ def mode_participation(model: FrameModel, Phi: np.ndarray, nodes=None) -> np.nda
     return out
 
 
-def describe_modes(model: FrameModel, n: int, nodes=None) -> list[tuple[float, str]]:
+def _label(p: np.ndarray) -> str:
+    order = np.argsort(p[:4])[::-1]
+    label = MODE_TYPES[order[0]]
+    if p[order[1]] > 0.3:
+        label += "-" + MODE_TYPES[order[1]]
+    if p[4] < 0.2:
+        label = "local " + label
+    return label
+
+
+def describe_modes(model, n: int, nodes=None) -> list[tuple[float, str]]:
     """(frequency [Hz], type) of the ``n`` lowest modes, typed by ``mode_participation`` at the deck.
 
     Type is the dominant DOF direction ("vertical", "lateral", "torsional", "longitudinal"); a second
     direction above 30% is appended ("lateral-torsional"); "local" is prefixed when the deck carries
-    less than 20% of the mode's kinetic energy.
+    less than 20% of the mode's kinetic energy. ``model``: a full model (FrameModel, MatrixModel),
+    or imported modes (a ModalModel over TrackShapes), typed by what the rails see: the squares of
+    u, v, w and of the twist times RAIL_LEVER summed over the track nodes.
     """
+    if isinstance(model, ModalModel) and getattr(model.full, "M", None) is None:
+        k = min(int(n), model.n_modes)
+        order = np.argsort(model.omega)[:k]
+        S = model.Phi[:, order].reshape(-1, 6, k)
+        e = np.stack([(S[:, j] ** 2).sum(0) for j in range(3)] + [((RAIL_LEVER * S[:, 3]) ** 2).sum(0)])
+        tot = np.where(e.sum(0) > 0, e.sum(0), 1.0)
+        part = np.c_[(e / tot).T, np.ones(k)]
+        return [
+            (float(model.omega[i] / (2 * np.pi)), _label(p)) for i, p in zip(order, part, strict=True)
+        ]
+    return describe_and_shapes(model, n, nodes)[0]
+
+
+def describe_and_shapes(model, n: int, nodes=None) -> tuple[list[tuple[float, str]], np.ndarray]:
+    """``describe_modes`` and ``track_shapes`` of the same modes, computed once: (the list of
+    (frequency [Hz], type), shapes (k, n_track, 6))."""
+    if isinstance(model, ModalModel) and getattr(model.full, "M", None) is None:
+        return describe_modes(model, n, nodes), track_shapes(model, n)[1]
+    if isinstance(model, ModalModel):  # its own modes if it has enough, else the full model's
+        if n > model.n_modes:
+            return describe_and_shapes(model.full, n, nodes)
+        order = np.argsort(model.omega)[:n]
+        f, Phi = model.omega[order] / (2 * np.pi), model.Phi[:, order]
+        part = mode_participation(model.full, Phi, nodes)
+        labels = [(float(fj), _label(p)) for fj, p in zip(f, part, strict=True)]
+        return labels, _shapes_at_track(model.full, Phi)
     f, Phi = modes(model, n)
     part = mode_participation(model, Phi, nodes)
-    out = []
-    for fj, p in zip(f, part, strict=True):
-        order = np.argsort(p[:4])[::-1]
-        label = MODE_TYPES[order[0]]
-        if p[order[1]] > 0.3:
-            label += "-" + MODE_TYPES[order[1]]
-        if p[4] < 0.2:
-            label = "local " + label
-        out.append((float(fj), label))
-    return out
+    labels = [(float(fj), _label(p)) for fj, p in zip(f, part, strict=True)]
+    return labels, _shapes_at_track(model, Phi)
+
+
+def _shapes_at_track(full, Phi: np.ndarray) -> np.ndarray:
+    U = full.nodal_to_model @ Phi  # (6 n_nodes, k)
+    idx = 6 * np.asarray(full.track_nodes)[:, None] + np.arange(6)
+    return np.asarray(U)[idx].transpose(2, 0, 1)
+
+
+def track_shapes(model, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(f [Hz] (k,), shapes (k, n_track, 6)): the ``n`` lowest modes, mass-normalised, at the
+    track nodes (u, v, w [m], rx, ry, rz [rad] per unit modal coordinate; held DOFs 0), of a full
+    model or a modal one."""
+    if isinstance(model, ModalModel):
+        k = min(int(n), model.n_modes)
+        order = np.argsort(model.omega)[:k]
+        f = model.omega[order] / (2 * np.pi)
+        full: Any = model.full
+        Phi = model.Phi[:, order]
+    else:
+        f, Phi = modes(model, n)
+        full = model
+    return f, _shapes_at_track(full, Phi)

@@ -16,6 +16,8 @@ Material constants (public design-code values):
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from railvbi.bridge.frame3d import FrameModel, ModalModel, Section, build_frame
@@ -154,12 +156,16 @@ def box_girder(
     damping_ratio: float = 0.0,
     modal: int | None = None,
     rail_height: float = 0.0,
+    *,
+    rotary_inertia: bool | None = None,
+    torsional_mass: str | None = None,
 ) -> FrameModel | ModalModel:
     """A straight deck along x over ``spans`` [m], on supports at every span end.
 
     Supports: v, w and theta_x held at every support (torsion held by the bearing pairs); u held at
     x = 0 only. The track line is the whole spine; ``rail_height`` [m] is the rail heads' height
     above it (for lateral contacts). ``elements_per_span`` equal elements per span.
+    ``rotary_inertia``, ``torsional_mass``: set on the section if given (``with_mass_options``).
     """
     spans = [float(s) for s in spans]
     x = [0.0]
@@ -175,13 +181,27 @@ def box_girder(
     return build_frame(
         nodes,
         elements,
-        section,
+        with_mass_options(section, rotary_inertia, torsional_mass),
         supports,
         damping_ratio=damping_ratio,
         modal=modal,
         track=np.arange(n),
         rail_height=rail_height,
     )
+
+
+def with_mass_options(
+    section: Section, rotary_inertia: bool | None = None, torsional_mass: str | None = None
+) -> Section:
+    """``section`` with ``rotary_inertia`` and ``torsional_mass`` set where given (None: as it is).
+    ``torsional_mass = "J"`` and ``rotary_inertia`` on the sections with shear areas are the
+    conventions of OpenSees's elasticBeamColumn / ElasticTimoshenkoBeam with -cMass."""
+    kw: dict = {}
+    if rotary_inertia is not None:
+        kw["rotary_inertia"] = bool(rotary_inertia)
+    if torsional_mass is not None:
+        kw["torsional_mass"] = torsional_mass
+    return dataclasses.replace(section, **kw) if kw else section
 
 
 class _Mesh:
@@ -229,6 +249,8 @@ def arch_bridge(
     rail_height: float = 2.5,
     damping_ratio: float = 0.0,
     modal: int | None = None,
+    rotary_inertia: bool | None = None,
+    torsional_mass: str | None = None,
 ) -> FrameModel | ModalModel:
     """A single-span arch bridge of ``span`` [m] with a box-girder deck from x = 0 to L at z = 0.
 
@@ -292,6 +314,7 @@ def arch_bridge(
         to its top slab plus 0.7 m of ballastless track (slab, mortar, rail)
     damping_ratio : Rayleigh damping ratio on the first two modes [-]
     modal : reduce to this many modes (returns a ModalModel)
+    rotary_inertia, torsional_mass : set on every section if given (``with_mass_options``)
     """
     if kind not in ("tied", "deck"):
         raise ValueError(f"kind must be 'tied' or 'deck', got {kind!r}")
@@ -312,7 +335,10 @@ def arch_bridge(
         rib = rib_section or box_section(CONCRETE_C50, 3.5, 3.0, 0.45, 0.45, mass_factor=1.1)
         link = hanger_or_column_section or rect_section(CONCRETE_C50, 1.6, 2.0)
         brace = brace_section or rect_section(CONCRETE_C50, 1.2, 1.5)
-    sections = (deck, rib, link, brace, cross_arm_section())
+    sections = tuple(
+        with_mass_options(sec, rotary_inertia, torsional_mass)
+        for sec in (deck, rib, link, brace, cross_arm_section())
+    )
     DECK, RIB, LINK, BRACE, ARM = range(5)
 
     mesh = _Mesh()

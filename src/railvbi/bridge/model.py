@@ -1,8 +1,9 @@
 """What the bridge solver needs from a bridge model: the ``BridgeModel`` protocol.
 
 The 2D beam (``beam.BeamModel``), its modal reduction (``beam.ModalBeam``), the 3D frame
-(``frame3d.FrameModel``) and its modal reduction (``frame3d.ModalModel``) all satisfy it; the
-solver (``solver.BridgeSolver``) uses nothing else of a model.
+(``frame3d.FrameModel``), a bridge given by its matrices (``imported.MatrixModel``) and the modal
+reduction of either or imported modes (``frame3d.ModalModel``) all satisfy it; the solver
+(``solver.BridgeSolver``) uses nothing else of a model.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import scipy.sparse as sp
 if TYPE_CHECKING:
     from railvbi.bridge.beam import BeamModel, ModalBeam
     from railvbi.bridge.frame3d import FrameModel, ModalModel
+    from railvbi.bridge.imported import MatrixModel
 
 
 @runtime_checkable
@@ -67,10 +69,15 @@ class BridgeModel(Protocol):
 if TYPE_CHECKING:  # mypy checks that every bridge model satisfies the protocol
 
     def _models_satisfy_the_protocol(
-        beam: BeamModel, modal_beam: ModalBeam, frame: FrameModel, modal_frame: ModalModel
+        beam: BeamModel,
+        modal_beam: ModalBeam,
+        frame: FrameModel,
+        modal_frame: ModalModel,
+        matrices: MatrixModel,
     ) -> list[BridgeModel]:
         a: BridgeModel = beam
         b: BridgeModel = modal_beam
         c: BridgeModel = frame
         d: BridgeModel = modal_frame
-        return [a, b, c, d]
+        e: BridgeModel = matrices
+        return [a, b, c, d, e]

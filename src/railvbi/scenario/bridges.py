@@ -7,11 +7,21 @@ Three ways to describe the bridge:
   of ``railvbi.bridge.generators.hsr_box_girder``);
 - ``generator = "arch"``: the arch bridge generator: ``span``, ``rise``, ``arch_kind`` ("tied" or
   "deck"), ``n_panels`` (defaults: the generator's documented realistic bridge);
-- ``generator = "explicit"``: ``nodes`` ([[x, y, z], ...]), ``elements`` ([[i, j] or [i, j, s]],
-  s the section index), ``[[bridge.sections]]``, ``[[bridge.supports]]`` (``node``, ``type`` =
+- ``generator = "explicit"``: ``nodes`` ([[x, y, z], ...]), ``elements`` ([[i, j], [i, j, s] or
+  [i, j, s, [vx, vy, vz]]], s the section index, [vx, vy, vz] the orientation vector in the local
+  x'-z' plane), ``[[bridge.sections]]``, ``[[bridge.supports]]`` (``node``, ``type`` =
   "fixed" | "pinned" | "v w rx" style DOF names), optional ``[[bridge.springs]]`` (``node``,
-  ``dof``, ``stiffness``) and ``track`` (the deck nodes of the track line, in increasing x) —
-  given inline or in a TOML file named by ``file`` (relative to the scenario).
+  ``dof``, ``stiffness``: grounded), ``[[bridge.masses]]`` (``node``, ``mass`` = m or
+  [m_x, m_y, m_z, J_xx, J_yy, J_zz]), ``[[bridge.links]]`` (two-node springs / bearings:
+  ``nodes`` = [a, b], ``stiffness`` = six values along / about the link axes, optional ``x`` and
+  ``y`` vectors giving the axes as OpenSees zeroLength's -orient), ``[[bridge.constraints]]``
+  (``type`` = "rigid" | "equal", ``master``, ``slave``, ``dofs`` for "equal") and ``track`` (the
+  deck nodes of the track line, in the order of travel) — given inline or in a TOML file named by
+  ``file`` (relative to the scenario).
+
+Sections take ``rotary_inertia`` (true: the bending rotary inertia in the consistent mass) and
+``torsional_mass`` ("polar": (m/A) Ip, the default; "J": (m/A) J, OpenSees's -cMass); the two
+generators take both as bridge keys, for every section they make.
 
 Common keys: ``modal_modes`` (0 = full FE, n = modal reduction to the n lowest modes),
 ``damping_ratio`` (Rayleigh, first two modes) and ``rail_height`` (rail head above the deck's
@@ -41,6 +51,8 @@ SECTION_KEYS = {
     "Ip": "opt",
     "Asy": "opt",
     "Asz": "opt",
+    "rotary_inertia": "bool",
+    "torsional_mass": "str",
 }
 RISE_MIN, RISE_MAX = 1 / 20, 1.0  # arch rise / span accepted (railway arches: 1/4 to 1/8)
 COMMON = {
@@ -52,10 +64,23 @@ COMMON = {
     "track_form",
     "damping",
 }
+GENERATED_MASS = {"rotary_inertia", "torsional_mass"}
 GENERATORS = {
-    "box_girder": COMMON | {"spans", "elements_per_span", "section"},
-    "arch": COMMON | {"span", "rise", "arch_kind", "n_panels"},
-    "explicit": COMMON | {"nodes", "elements", "sections", "supports", "springs", "track", "file"},
+    "box_girder": COMMON | GENERATED_MASS | {"spans", "elements_per_span", "section"},
+    "arch": COMMON | GENERATED_MASS | {"span", "rise", "arch_kind", "n_panels"},
+    "explicit": COMMON
+    | {
+        "nodes",
+        "elements",
+        "sections",
+        "supports",
+        "springs",
+        "masses",
+        "links",
+        "constraints",
+        "track",
+        "file",
+    },
 }
 
 
@@ -70,7 +95,11 @@ class BridgeSpecError(ValueError):
 INT_MAX = 2**63 - 1
 SUPPORT_KEYS = ("node", "type")
 SPRING_KEYS = ("node", "dof", "stiffness")
+MASS_KEYS = ("node", "mass")
+LINK_KEYS = ("nodes", "stiffness", "x", "y")
+CONSTRAINT_KEYS = ("type", "master", "slave", "dofs")
 DOF_NAMES = ("u", "v", "w", "rx", "ry", "rz")  # railvbi.bridge.frame3d.DOF_NAMES
+TORSIONAL_MASS = ("polar", "J")  # railvbi.bridge.frame3d.TORSIONAL_MASS
 
 
 def _shown(value, limit: int = 40) -> str:
@@ -147,6 +176,28 @@ def _support_type(v, where: str) -> None:
         _dof(name, where)
 
 
+def _vector(v, where: str, what: str) -> np.ndarray:
+    """Three finite numbers, not all zero."""
+    if not isinstance(v, list) or len(v) != 3:
+        raise BridgeSpecError(where, f"must be {what} (got {_shown(v)})")
+    for k, c in enumerate(v):
+        _num({"c": c}, "c", f"{where}[{k}]", positive=False)
+    out = np.asarray(v, dtype=float)
+    if not np.any(out):
+        raise BridgeSpecError(where, "must not be the zero vector")
+    return out
+
+
+def _dof_names(text: str) -> list[str]:
+    """DOF names of a support type or a DOF list ("fixed", "pinned", "u v w")."""
+    key = text.strip().lower()
+    if key == "fixed":
+        return list(DOF_NAMES)
+    if key == "pinned":
+        return list(DOF_NAMES[:3])
+    return text.replace(",", " ").split()
+
+
 def validate_explicit(spec: dict) -> None:
     """Check the tables of an explicit frame (nodes, elements, sections, supports, springs,
     track): types, index ranges, unknown keys. Geometry (a straight track line along x, joined
@@ -166,14 +217,19 @@ def validate_explicit(spec: dict) -> None:
     elements = _array(spec["elements"], "bridge.elements", "[i, j] or [i, j, section] elements")
     for e, el in enumerate(elements):
         where = f"bridge.elements[{e}]"
-        if not isinstance(el, list) or len(el) not in (2, 3):
-            raise BridgeSpecError(where, f"must be [i, j] or [i, j, section] (got {_shown(el)})")
+        if not isinstance(el, list) or len(el) not in (2, 3, 4):
+            raise BridgeSpecError(
+                where,
+                f"must be [i, j], [i, j, section] or [i, j, section, [vx, vy, vz]] (got {_shown(el)})",
+            )
         a = _index(el[0], f"{where}[0]", n, "node")
         b = _index(el[1], f"{where}[1]", n, "node")
         if a == b:
             raise BridgeSpecError(where, f"joins node {a} to itself")
-        if len(el) == 3:
+        if len(el) >= 3:
             _index(el[2], f"{where}[2]", len(sections), "section")
+        if len(el) == 4:
+            _vector(el[3], f"{where}[3]", "the orientation vector [vx, vy, vz]")
     held = set()
     for i, sup in enumerate(_tables(spec["supports"], "bridge.supports", SUPPORT_KEYS, True)):
         where = f"bridge.supports[{i}]"
@@ -193,6 +249,82 @@ def validate_explicit(spec: dict) -> None:
         _index(sp["node"], f"{where}.node", n, "node")
         _dof(sp["dof"], f"{where}.dof")
         _num(sp, "stiffness", where)
+    for i, m in enumerate(_tables(spec.get("masses", []), "bridge.masses", MASS_KEYS, True)):
+        where = f"bridge.masses[{i}]"
+        for key in MASS_KEYS:
+            if key not in m:
+                raise BridgeSpecError(f"{where}.{key}", "missing required key")
+        _index(m["node"], f"{where}.node", n, "node")
+        if isinstance(m["mass"], list):
+            if len(m["mass"]) != 6:
+                raise BridgeSpecError(
+                    f"{where}.mass", "must be m [kg] or [m_x, m_y, m_z, J_xx, J_yy, J_zz] (6 values)"
+                )
+            for k, v in enumerate(m["mass"]):
+                _num({"m": v}, "m", f"{where}.mass[{k}]", positive=False)
+                if v < 0:
+                    raise BridgeSpecError(f"{where}.mass[{k}]", f"must be >= 0 (got {_shown(v)})")
+        else:
+            _num(m, "mass", where)
+    for i, lk in enumerate(_tables(spec.get("links", []), "bridge.links", LINK_KEYS, True)):
+        where = f"bridge.links[{i}]"
+        for key in ("nodes", "stiffness"):
+            if key not in lk:
+                raise BridgeSpecError(f"{where}.{key}", "missing required key")
+        pair = lk["nodes"]
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise BridgeSpecError(f"{where}.nodes", f"must be [a, b] (got {_shown(pair)})")
+        a = _index(pair[0], f"{where}.nodes[0]", n, "node")
+        b = _index(pair[1], f"{where}.nodes[1]", n, "node")
+        if a == b:
+            raise BridgeSpecError(f"{where}.nodes", f"joins node {a} to itself")
+        k6 = lk["stiffness"]
+        if not isinstance(k6, list) or len(k6) != 6:
+            raise BridgeSpecError(
+                f"{where}.stiffness", "must be six values [kx, ky, kz, krx, kry, krz] (N/m, N m/rad)"
+            )
+        for k, v in enumerate(k6):
+            _num({"k": v}, "k", f"{where}.stiffness[{k}]", positive=False)
+            if v < 0:
+                raise BridgeSpecError(f"{where}.stiffness[{k}]", f"must be >= 0 (got {_shown(v)})")
+        if ("x" in lk) != ("y" in lk):
+            raise BridgeSpecError(
+                f"{where}.{'y' if 'x' in lk else 'x'}", "give the axes as both x and y"
+            )
+        if "x" in lk:
+            x = _vector(lk["x"], f"{where}.x", "a vector [x1, x2, x3] along the link's x'")
+            y = _vector(lk["y"], f"{where}.y", "a vector [y1, y2, y3] in its x'-y' plane")
+            if np.linalg.norm(np.cross(x, y)) <= 1e-9 * np.linalg.norm(x) * np.linalg.norm(y):
+                raise BridgeSpecError(f"{where}.y", "is parallel to x")
+    slaves: set[tuple[int, int]] = set()
+    for i, c in enumerate(
+        _tables(spec.get("constraints", []), "bridge.constraints", CONSTRAINT_KEYS, True)
+    ):
+        where = f"bridge.constraints[{i}]"
+        for key in ("type", "master", "slave"):
+            if key not in c:
+                raise BridgeSpecError(f"{where}.{key}", "missing required key")
+        if c["type"] not in ("rigid", "equal"):
+            raise BridgeSpecError(
+                f"{where}.type", f'must be "rigid" or "equal" (got {_shown(c["type"])})'
+            )
+        master = _index(c["master"], f"{where}.master", n, "node")
+        slave = _index(c["slave"], f"{where}.slave", n, "node")
+        if master == slave:
+            raise BridgeSpecError(where, f"ties node {master} to itself")
+        if c["type"] == "equal":
+            if "dofs" not in c:
+                raise BridgeSpecError(f"{where}.dofs", 'missing required key (e.g. "u v w")')
+            _support_type(c["dofs"], f"{where}.dofs")
+            names = _dof_names(c["dofs"])
+        else:
+            if "dofs" in c:
+                raise BridgeSpecError(f"{where}.dofs", 'not used with type = "rigid" (all six DOFs)')
+            names = list(DOF_NAMES)
+        for name in names:
+            if (slave, DOF_NAMES.index(name)) in slaves:
+                raise BridgeSpecError(where, f"DOF {name} of node {slave} is tied twice")
+            slaves.add((slave, DOF_NAMES.index(name)))
     track = _array(spec["track"], "bridge.track", "node indices")
     for i, t in enumerate(track):
         _index(t, f"bridge.track[{i}]", n, "node")
@@ -233,6 +365,16 @@ def validate_frame(table: dict, base_dir: Path) -> dict:
         )
     if "rail_height" in table:
         _num(table, "rail_height", "bridge", positive=False)
+    if "rotary_inertia" in table and not isinstance(table["rotary_inertia"], bool):
+        raise BridgeSpecError(
+            "bridge.rotary_inertia", f"must be true or false (got {_shown(table['rotary_inertia'])})"
+        )
+    if "torsional_mass" in table and table["torsional_mass"] not in TORSIONAL_MASS:
+        raise BridgeSpecError(
+            "bridge.torsional_mass",
+            f"must be one of {', '.join(repr(t) for t in TORSIONAL_MASS)} "
+            f"(got {_shown(table['torsional_mass'])})",
+        )
     if gen == "box_girder":
         spans = table.get("spans")
         if not isinstance(spans, list) or not spans:
@@ -299,7 +441,28 @@ def _section(table, where: str):
             )
     kw: dict[str, Any] = {}
     for key, rule in SECTION_KEYS.items():
-        if rule == "gt" or key in table:
+        if rule == "bool":
+            if key in table:
+                if not isinstance(table[key], bool):
+                    raise BridgeSpecError(
+                        f"{where}.{key}", f"must be true or false (got {_shown(table[key])})"
+                    )
+                kw[key] = table[key]
+        elif rule == "str":
+            if key in table:
+                if table[key] not in TORSIONAL_MASS:
+                    raise BridgeSpecError(
+                        f"{where}.{key}",
+                        f"must be one of {', '.join(repr(t) for t in TORSIONAL_MASS)} "
+                        f"(got {_shown(table[key])})",
+                    )
+                kw[key] = table[key]
+        elif key in ("rho", "mass_per_length"):  # 0: a massless element (nodal masses instead)
+            if rule == "gt" or key in table:
+                kw[key] = float(_num(table, key, where, positive=False))
+                if kw[key] < 0:
+                    raise BridgeSpecError(f"{where}.{key}", f"must be >= 0 (got {_shown(kw[key])})")
+        elif rule == "gt" or key in table:
             kw[key] = float(_num(table, key, where))
     return Section(**kw)
 
@@ -327,9 +490,11 @@ def frame_length(spec: dict) -> float:
         return float(sum(spec["spans"]))
     if spec["generator"] == "arch":
         return float(spec["span"])
+    from railvbi.bridge.track_line import arc_lengths
+
     nodes = np.asarray(spec["nodes"], dtype=float)
     track = np.asarray(spec["track"], dtype=int)
-    return float(nodes[track, 0].max() - nodes[track, 0].min())
+    return float(arc_lengths(nodes[track])[-1])
 
 
 def build_frame_bridge(spec: dict):
@@ -371,6 +536,9 @@ def _build_frame_bridge(spec: dict, damping_ratio: float, modal):
     from railvbi.bridge.frame3d import FrameModel, build_frame, rayleigh_damping, reduce_modal
 
     extra: dict[str, Any] = {"rail_height": float(spec["rail_height"])} if "rail_height" in spec else {}
+    for key in GENERATED_MASS:
+        if key in spec:
+            extra[key] = spec[key]
     if spec["generator"] == "box_girder":
         section = (
             _section(spec["section"], "bridge.section")
@@ -391,12 +559,34 @@ def _build_frame_bridge(spec: dict, damping_ratio: float, modal):
             **kw,
             **extra,
         )
+    from railvbi.bridge.frame3d import Constraint, Link, link_axes
+
     sections = [_section(s, f"bridge.sections[{i}]") for i, s in enumerate(spec["sections"])]
     elements = [list(e) for e in spec["elements"]]
-    conn = np.array([e[:2] for e in elements], dtype=int)
+    conn = np.array([e[:2] for e in elements], dtype=int).reshape(-1, 2)
     sec_idx = np.array([e[2] if len(e) > 2 else 0 for e in elements], dtype=int)
+    orientation = [e[3] if len(e) > 3 else None for e in elements]
     supports = {int(s["node"]): s.get("type", "pinned") for s in spec["supports"]}
     springs = [(int(s["node"]), s["dof"], float(s["stiffness"])) for s in spec.get("springs", [])]
+    masses = [(int(m["node"]), m["mass"]) for m in spec.get("masses", [])]
+    links = [
+        Link(
+            int(lk["nodes"][0]),
+            int(lk["nodes"][1]),
+            tuple(float(k) for k in lk["stiffness"]),
+            link_axes(lk["x"], lk["y"]) if "x" in lk else None,
+        )
+        for lk in spec.get("links", [])
+    ]
+    constraints = [
+        Constraint(
+            c["type"],
+            int(c["master"]),
+            int(c["slave"]),
+            tuple(_dof_names(c["dofs"])) if c["type"] == "equal" else (0, 1, 2, 3, 4, 5),
+        )
+        for c in spec.get("constraints", [])
+    ]
     frame = build_frame(
         np.asarray(spec["nodes"], float),
         conn,
@@ -406,7 +596,11 @@ def _build_frame_bridge(spec: dict, damping_ratio: float, modal):
         0.0,
         None,
         section_index=sec_idx,
+        orientation=orientation,
         track=np.asarray(spec["track"], int),
+        masses=masses,
+        links=links,
+        constraints=constraints,
         **extra,
     )
     assert isinstance(frame, FrameModel)  # modal=None: the full model

@@ -80,7 +80,7 @@ def validate_damping(
         if len(m) != 2 or m[0] == m[1] or any(x != int(x) for x in m):
             err("modes", f"two different mode numbers (got {m!r})")
         if n_modes is not None and max(m) > n_modes:
-            err("modes", f"the beam has only {n_modes} modes")
+            err("modes", f"the bridge has only {n_modes} modes")
         out["modes"] = [int(x) for x in m]
         where = f"modes {int(m[0])} and {int(m[1])}"
     out["statement"] = f"Rayleigh damping {100 * ratios[0]:.4g}% / {100 * ratios[1]:.4g}% at {where}"
@@ -115,6 +115,11 @@ def damping_statement(bridge: dict) -> str:
     d = bridge.get("damping")
     if d is not None:
         return d["statement"]
+    files = bridge.get("_files", {})
+    if "damping_matrix" in files:
+        return f"the damping matrix C of {files['damping_matrix']}"
+    if bridge.get("_zeta") is not None:
+        return f"modal damping per mode from {files['modes']}"
     ratio = bridge.get("damping_ratio", 0.0)
     if not ratio:
         return "undamped"

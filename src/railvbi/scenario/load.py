@@ -15,6 +15,7 @@ from railvbi.scenario.damping import beam_dofs, validate_damping
 from railvbi.scenario.model import Monitor, Scenario
 from railvbi.scenario.schema import (
     BRIDGE,
+    BRIDGE_KINDS_3D,
     CONTACT,
     IRREGULARITY,
     OUTPUT,
@@ -144,22 +145,28 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
     if "vehicles" not in raw and "train" not in raw:
         raise ScenarioError(file, "vehicles", "missing required section (or a [train] preset)")
     run = validate_table(raw["run"], RUN, "run", file)
-    if isinstance(raw["bridge"], dict) and raw["bridge"].get("kind") == "frame3d":
+    b_kind = raw["bridge"].get("kind") if isinstance(raw["bridge"], dict) else None
+    if b_kind in BRIDGE_KINDS_3D:
         from railvbi.scenario.bridges import BridgeSpecError, frame_length, validate_frame
+        from railvbi.scenario.imported_bridges import imported_length, mode_count, validate_imported
 
         try:
-            bridge = validate_frame(raw["bridge"], base_dir)
-            length = frame_length(bridge)
+            if b_kind == "frame3d":
+                bridge = validate_frame(raw["bridge"], base_dir)
+                length = frame_length(bridge)
+            else:
+                bridge = validate_imported(raw["bridge"], base_dir)
+                length = imported_length(bridge)
         except BridgeSpecError as exc:
             raise ScenarioError(file, exc.key, exc.problem) from None
         except (TypeError, ValueError, IndexError) as exc:
             raise ScenarioError(file, "bridge", f"invalid bridge description: {exc}") from None
         span = bridge.get("span") or (max(bridge["spans"]) if "spans" in bridge else length)
         bridge["damping"] = validate_damping(
-            raw["bridge"].get("damping"), raw["bridge"], bridge, file, span, None
+            raw["bridge"].get("damping"), raw["bridge"], bridge, file, span, mode_count(bridge)
         )
         d = bridge["damping"]
-        if d is not None and d["kind"] == "modal" and not bridge["modal_modes"]:
+        if d is not None and d["kind"] == "modal" and not bridge["modal_modes"] and b_kind != "modes":
             raise ScenarioError(
                 file,
                 "bridge.damping.kind",
@@ -205,10 +212,19 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
             checked = resolve_car2d(checked, prefix, file)
         if kind == "car3d":
             checked = resolve_preset(checked, Car3dParams, CAR3D_PRESETS, prefix, file)
-            if bridge["kind"] != "frame3d":
+            if bridge["kind"] not in BRIDGE_KINDS_3D:
                 raise ScenarioError(
                     file, f"{prefix}.kind", 'car3d needs a 3D bridge (bridge.kind = "frame3d")'
                 )
+            if bridge["kind"] == "modes":
+                lacking = [c for c, k in (("v", 1), ("rx", 3)) if not bridge["_present"][k]]
+                if lacking:
+                    raise ScenarioError(
+                        file,
+                        "bridge.shapes",
+                        f"{bridge['_files']['shapes']}: missing column {lacking[0]!r}: car3d "
+                        "needs the lateral (v) and torsional (rx) mode shapes",
+                    )
             if checked["primary_stiffness_x"] <= 0:
                 raise ScenarioError(
                     file,

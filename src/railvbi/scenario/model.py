@@ -10,7 +10,7 @@ from pathlib import Path
 
 from railvbi.numerics.integrator import IntegratorParams, Scheme, make_params
 from railvbi.scenario.damping import beam_damping
-from railvbi.scenario.schema import CONTACT_DEFAULT, MAX_STEPS, ScenarioError
+from railvbi.scenario.schema import BRIDGE_KINDS_3D, CONTACT_DEFAULT, MAX_STEPS, ScenarioError
 from railvbi.track import irregularity as track
 from railvbi.vehicle.car3d import Car3dParams, car3d, with_creep
 from railvbi.vehicle.models import (
@@ -63,12 +63,21 @@ class Scenario:
             from railvbi.scenario.bridges import frame_length
 
             return frame_length(self.bridge)
+        if self.is_3d:
+            from railvbi.scenario.imported_bridges import imported_length
+
+            return imported_length(self.bridge)
         return float(sum(self.bridge["spans"]))
+
+    @property
+    def is_3d(self) -> bool:
+        """Whether the bridge is a 3D one (a frame, matrices, modes or an OpenSees model)."""
+        return self.bridge["kind"] in BRIDGE_KINDS_3D
 
     @property
     def monitor_components(self) -> tuple[str, ...]:
         """Deck displacement components recorded at the monitors: z, and y on 3D bridges."""
-        return ("z", "y") if self.bridge["kind"] == "frame3d" else ("z",)
+        return ("z", "y") if self.is_3d else ("z",)
 
     def digest(self) -> str:
         """SHA-256 of the canonical JSON of the effective scenario (identifies a run's inputs)."""
@@ -92,6 +101,14 @@ class Scenario:
                 return build_frame_bridge(b)
             except FrameInputError as exc:
                 raise ScenarioError(self.path, "bridge", str(exc)) from None
+            except BridgeSpecError as exc:
+                raise ScenarioError(self.path, exc.key, exc.problem) from None
+        if self.is_3d:
+            from railvbi.scenario.bridges import BridgeSpecError
+            from railvbi.scenario.imported_bridges import build_imported_bridge
+
+            try:
+                return build_imported_bridge(b)
             except BridgeSpecError as exc:
                 raise ScenarioError(self.path, exc.key, exc.problem) from None
         return build_beam(

@@ -157,8 +157,11 @@ RUN = {
 }
 
 
+BRIDGE_KINDS_3D = ("frame3d", "matrices", "modes", "opensees")  # 3D bridges (docs/guide/bridges.md)
+
+
 BRIDGE = {
-    "kind": Field("str", "beam", choices=("beam", "frame3d")),
+    "kind": Field("str", "beam", choices=("beam", *BRIDGE_KINDS_3D)),
     "spans": Field("floats", gt=0.0),
     "EI": Field("float", gt=0.0),
     "mass": Field("float", gt=0.0),
