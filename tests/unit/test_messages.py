@@ -7,7 +7,9 @@ written once with
 
     python tests/unit/test_messages.py --regenerate
 
-and are committed, so any change of the wire format makes test_golden_* fail. Regenerate them
+(which also rewrites the schema files shipped with the package, src/railvbi/distributed/proto/:
+the .proto text and its FileDescriptorSet) and are committed, so any change of the wire format
+makes test_golden_* fail. Regenerate them
 only together with a SCHEMA_VERSION bump (or a deliberate, reviewed wire change).
 """
 
@@ -141,6 +143,9 @@ EXAMPLES = _examples()
 NAMES = list(EXAMPLES)
 
 
+PROTO_ROOT = Path(messages.__file__).resolve().parent / messages.PROTO_DIR
+
+
 def golden_path(schema_name: str) -> Path:
     return GOLDEN / f"{schema_name}-v{SCHEMA_VERSION}.bin"
 
@@ -151,6 +156,9 @@ def regenerate() -> None:
     for name, msg in EXAMPLES.items():
         golden_path(name).write_bytes(msg.to_bytes())
         print(f"wrote {golden_path(name)}")
+    # the schema files shipped with the package (test_proto_files_are_the_definitions)
+    for path in messages.write_proto_files(PROTO_ROOT):
+        print(f"wrote {path}")
 
 
 def field_values(msg: Message) -> dict[str, object]:
@@ -579,6 +587,40 @@ def test_equality_is_bitwise():
 def test_docstring_lists_the_schema():
     """The .proto listing in the module docstring is the schema the code builds."""
     assert textwrap.indent(messages.proto_source(), "    ").rstrip() in messages.__doc__
+
+
+def test_proto_files_are_the_definitions():
+    """The schema files shipped with the package cannot drift from the dataclasses: the .proto
+    text is ``proto_source()`` and the descriptor set is ``schema_for`` (regenerate them with
+    ``--regenerate``)."""
+    files = messages.proto_files()
+    assert Path(files["proto"]).read_text(encoding="utf-8") == messages.proto_source()
+    assert Path(files["descriptor_set"]).read_bytes() == messages.schema_for(Join.SCHEMA_NAME)
+    assert Path(files["proto"]).is_relative_to(PROTO_ROOT)
+
+
+def test_proto_text_carries_the_versions():
+    """A participant built from the files alone finds the versions it must send in them."""
+    text = messages.proto_source()
+    assert f"SCHEMA_VERSION_CURRENT = {SCHEMA_VERSION};" in text
+    assert f"PROTOCOL_VERSION_CURRENT = {messages.PROTOCOL_VERSION};" in text
+    fds = descriptor_pb2.FileDescriptorSet.FromString(messages.schema_for(Join.SCHEMA_NAME))
+    enums = {e.name: {v.name: v.number for v in e.value} for e in fds.file[0].enum_type}
+    assert enums["SchemaVersion"]["SCHEMA_VERSION_CURRENT"] == SCHEMA_VERSION
+    assert enums["ProtocolVersion"]["PROTOCOL_VERSION_CURRENT"] == messages.PROTOCOL_VERSION
+
+
+def test_handshake_versions_read_a_join_of_another_schema_version():
+    """A Join or JoinReply of another schema version is not decodable as a message, but its
+    versions and instance id are read, so that the mismatch is answered with a reason."""
+    old = dataclasses.replace(EXAMPLES[Join.SCHEMA_NAME], schema_version=SCHEMA_VERSION + 1)
+    with pytest.raises(MessageError, match="schema_version"):
+        Join.from_bytes(old.to_bytes())
+    assert messages.handshake_versions(Join, old.to_bytes()) == (SCHEMA_VERSION + 1, 1, "4f1c2a9e")
+    v2 = (GOLDEN / "railvbi.v1.JoinReply-v2.bin").read_bytes()
+    assert messages.handshake_versions(JoinReply, v2) == (2, 0, "4f1c2a9e")
+    assert messages.handshake_versions(Join, b"\xff\xff") is None
+    assert messages.handshake_versions(Join, b"") is None
 
 
 def test_schema_for_is_a_file_descriptor_set_with_every_type():

@@ -4,9 +4,22 @@ Every participant (the vehicles, the bridge, the interface coordinator) exchange
 over pub/sub once per time step, and the recorder writes the received bytes verbatim to MCAP.
 The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or run time):
 
+    // The wire messages of railvbi (docs/protocol.md). Generated from
+    // railvbi.distributed.messages; do not edit. The *_CURRENT values are the
+    // versions this schema is: Header.schema_version, Join/JoinReply.protocol_version.
     syntax = "proto3";
 
     package railvbi.v1;
+
+    enum SchemaVersion {
+      SCHEMA_VERSION_UNSPECIFIED = 0;
+      SCHEMA_VERSION_CURRENT = 3;
+    }
+
+    enum ProtocolVersion {
+      PROTOCOL_VERSION_UNSPECIFIED = 0;
+      PROTOCOL_VERSION_CURRENT = 1;
+    }
 
     message Header {
       string run_id = 1;
@@ -23,6 +36,7 @@ The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or
       string scenario_sha256 = 4;
       int32 requested_slot = 5;
       string software_version = 6;
+      uint32 protocol_version = 7;
     }
 
     message JoinReply {
@@ -32,6 +46,7 @@ The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or
       string reason = 4;
       int32 slot = 5;
       string participant = 6;
+      uint32 protocol_version = 7;
     }
 
     message Start {
@@ -90,7 +105,10 @@ The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or
       uint64 count = 6;
     }
 
-(``proto_source()`` renders this listing from the definitions below; a test keeps the two equal.)
+(``proto_source()`` renders this listing from the definitions below; a test keeps the two equal,
+and equal to the files shipped with the package, ``proto_files()``: the .proto text and its
+FileDescriptorSet, from which a participant in any language, or one that does not import
+railvbi, builds its messages; docs/protocol.md is the protocol they follow.)
 
 Python side
 -----------
@@ -145,6 +163,7 @@ from google.protobuf.message import Message as ProtobufMessage
 
 __all__ = [
     "PACKAGE",
+    "PROTOCOL_VERSION",
     "SCHEMA_VERSION",
     "MESSAGE_TYPES",
     "BridgeData",
@@ -161,6 +180,8 @@ __all__ = [
     "VehicleData",
     "decode",
     "pack_flexibility",
+    "handshake_versions",
+    "proto_files",
     "proto_source",
     "protobuf_class",
     "schema_for",
@@ -170,9 +191,19 @@ __all__ = [
     "validate_flexibility",
 ]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+"""The wire layout (the fields of every message); in every ``Header``. v3: ``protocol_version``
+in ``Join`` and ``JoinReply``."""
+PROTOCOL_VERSION = 1
+"""The rules of the exchange (keys, the join handshake, the step sequence, validation:
+docs/protocol.md); in ``Join`` and ``JoinReply``, a mismatch is refused on both sides."""
 PACKAGE = "railvbi.v1"
 PROTO_FILE = "railvbi/v1/messages.proto"
+PROTO_DIR = "proto"
+"""The schema as files, package data beside this module (``proto_files()``): the .proto text
+``proto/railvbi/v1/messages.proto`` and its compiled FileDescriptorSet
+``proto/railvbi/v1/messages.binpb`` (what ``schema_for`` returns), for participants that do
+not import railvbi."""
 
 _F64 = np.dtype("<f8")  # the wire's byte order, whatever the host's
 _NO_DOUBLES = np.frombuffer(b"", _F64)  # what an empty repeated double decodes to (read-only)
@@ -231,6 +262,7 @@ class Message:
     _DOUBLES: ClassVar[tuple[str, ...]]  # names of the repeated double fields
     _REPEATED: ClassVar[frozenset[str]]  # names of all repeated fields
     _NORMALIZERS: ClassVar[tuple[tuple[str, Callable[[Message, Any], Any]], ...]]  # every field
+    _KW_DEFAULTS: ClassVar[tuple[tuple[str, Any], ...]]  # keyword-only body fields with a default
 
     run_id: str = _pb(1, "string", header=True)
     step: int = _pb(2, "uint64", header=True)
@@ -259,6 +291,8 @@ class Message:
         instead of copied into a message. For a sender that makes a message only to send it
         (a participant's data of every step, the interface's Solution)."""
         values.setdefault("schema_version", SCHEMA_VERSION)
+        for name, default in cls._KW_DEFAULTS:
+            values.setdefault(name, default)
         if len(values) != len(cls._NORMALIZERS):
             cls(**values)  # raises the TypeError of the missing or unexpected argument
         for name, normalize in cls._NORMALIZERS:
@@ -487,7 +521,9 @@ class Join(Message):
         this id)
     scenario_sha256 : hash of the scenario the process loaded; the interface refuses a mismatch
     requested_slot : vehicle slot wanted, -1 for any
-    software_version : ``railvbi.__version__`` of the process
+    software_version : ``railvbi.__version__`` of the process (or the foreign program's own)
+    protocol_version : ``PROTOCOL_VERSION`` the process speaks (keyword only); the interface
+        refuses another
     """
 
     SCHEMA_NAME: ClassVar[str] = "railvbi.v1.Join"
@@ -497,6 +533,7 @@ class Join(Message):
     scenario_sha256: str = _pb(4, "string")
     requested_slot: int = _pb(5, "int32")
     software_version: str = _pb(6, "string")
+    protocol_version: int = _pb(7, "uint32", default=PROTOCOL_VERSION, kw_only=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -507,6 +544,8 @@ class JoinReply(Message):
     accepted : whether it takes part; if not, ``reason`` says why (one line)
     slot : the vehicle slot given (-1 for the bridge)
     participant : its participant name from now on (e.g. "vehicle-3", "bridge")
+    protocol_version : ``PROTOCOL_VERSION`` the interface speaks (keyword only); a participant
+        that speaks another refuses the run
     """
 
     SCHEMA_NAME: ClassVar[str] = "railvbi.v1.JoinReply"
@@ -516,6 +555,7 @@ class JoinReply(Message):
     reason: str = _pb(4, "string")
     slot: int = _pb(5, "int32")
     participant: str = _pb(6, "string")
+    protocol_version: int = _pb(7, "uint32", default=PROTOCOL_VERSION, kw_only=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -702,6 +742,11 @@ def _file_descriptor(*, doubles_as_bytes: bool) -> descriptor_pb2.FileDescriptor
             if proto_type == "Kind":
                 fd.type_name = f".{PACKAGE}.{mp.name}.Kind"
 
+    for enum_name, value in _VERSION_ENUMS:  # the versions as constants of the .proto files
+        ep = fdp.enum_type.add(name=enum_name)
+        prefix = re.sub(r"(?<!^)(?=[A-Z])", "_", enum_name).upper()
+        ep.value.add(name=f"{prefix}_UNSPECIFIED", number=0)
+        ep.value.add(name=f"{prefix}_CURRENT", number=value)
     header = fdp.message_type.add(name="Header")
     add_fields(header, _fields(Message, header=True))
     for cls in MESSAGE_TYPES:
@@ -714,6 +759,9 @@ def _file_descriptor(*, doubles_as_bytes: bool) -> descriptor_pb2.FileDescriptor
         hf.type_name = f".{PACKAGE}.Header"
         add_fields(mp, _fields(cls, header=False))
     return fdp
+
+
+_VERSION_ENUMS = (("SchemaVersion", SCHEMA_VERSION), ("ProtocolVersion", PROTOCOL_VERSION))
 
 
 def _message_classes(fdp: descriptor_pb2.FileDescriptorProto) -> dict[str, type[ProtobufMessage]]:
@@ -735,6 +783,11 @@ def _bind(classes: dict[str, type[ProtobufMessage]], wire: dict[str, type[Protob
         cls._REPEATED = frozenset(name for name, t in cls._FIELDS if t.startswith("repeated "))
         cls._NORMALIZERS = tuple(
             (f.name, _NORMALIZE[f.metadata["pb"][1]]) for f in dataclasses.fields(cls)
+        )
+        cls._KW_DEFAULTS = tuple(
+            (f.name, f.default)
+            for f in dataclasses.fields(cls)
+            if f.kw_only and not f.metadata["pb"][2] and f.default is not dataclasses.MISSING
         )
         cls._PB_CLASS = classes[cls.__name__]
         cls._WIRE_CLASS = wire[cls.__name__]
@@ -769,6 +822,45 @@ def protobuf_class(schema_name: str) -> type[ProtobufMessage]:
     return _PB[name]
 
 
+def proto_files() -> dict[str, str]:
+    """The schema files shipped with the package: {"proto": path of the .proto text,
+    "descriptor_set": path of the serialized FileDescriptorSet} (``tests/unit/test_messages.py``
+    keeps them equal to ``proto_source()`` and ``schema_for``; ``write_proto_files`` makes them)."""
+    from pathlib import Path
+
+    base = Path(__file__).resolve().parent / PROTO_DIR / PROTO_FILE
+    return {"proto": str(base), "descriptor_set": str(base.with_suffix(".binpb"))}
+
+
+def write_proto_files(folder) -> list[str]:
+    """Write ``<folder>/railvbi/v1/messages.proto`` and ``messages.binpb`` from the definitions
+    (what a schema change regenerates); returns their paths."""
+    from pathlib import Path
+
+    proto = Path(folder) / PROTO_FILE
+    proto.parent.mkdir(parents=True, exist_ok=True)
+    proto.write_text(proto_source(), encoding="utf-8")
+    desc = proto.with_suffix(".binpb")
+    desc.write_bytes(_FILE_DESCRIPTOR_SET)
+    return [str(proto), str(desc)]
+
+
+def handshake_versions(cls: type[Message], data: bytes) -> tuple[int, int, str] | None:
+    """``(schema_version, protocol_version, instance_id)`` of a ``Join`` or ``JoinReply`` of any
+    schema version (fields 1.3, 7 and the instance id keep their numbers across versions), or
+    None if ``data`` is not one: so that a version mismatch is refused with a reason instead of
+    dropped as undecodable."""
+    if cls not in (Join, JoinReply):
+        raise ValueError(f"{cls.__name__} is not a handshake message")
+    try:
+        pb = cls._PB_CLASS.FromString(data)
+    except (DecodeError, TypeError):
+        return None
+    if not pb.HasField("header"):
+        return None
+    return pb.header.schema_version, pb.protocol_version, pb.instance_id
+
+
 def decode(schema_name: str, data: bytes) -> Message:
     """Decode `data` as the message type named `schema_name` (as recorded in MCAP)."""
     try:
@@ -780,8 +872,19 @@ def decode(schema_name: str, data: bytes) -> Message:
 
 def proto_source() -> str:
     """The schema as .proto text (what the module docstring lists)."""
-    lines = ['syntax = "proto3";', "", f"package {PACKAGE};"]
+    lines = [
+        "// The wire messages of railvbi (docs/protocol.md). Generated from",
+        "// railvbi.distributed.messages; do not edit. The *_CURRENT values are the",
+        "// versions this schema is: Header.schema_version, Join/JoinReply.protocol_version.",
+        'syntax = "proto3";',
+        "",
+        f"package {PACKAGE};",
+    ]
     names = {t: n for n, t in _PROTO_TYPES.items() if n != "Kind"}
+    for ep in _FILE.enum_type:
+        lines += ["", f"enum {ep.name} {{"]
+        lines += [f"  {v.name} = {v.number};" for v in ep.value]
+        lines.append("}")
     for mp in _FILE.message_type:
         lines += ["", f"message {mp.name} {{"]
         for ep in mp.enum_type:

@@ -43,6 +43,8 @@ from dataclasses import dataclass
 
 from railvbi._version import __version__
 from railvbi.distributed.messages import (
+    PROTOCOL_VERSION,
+    SCHEMA_VERSION,
     Control,
     Join,
     JoinReply,
@@ -50,6 +52,7 @@ from railvbi.distributed.messages import (
     MessageError,
     Solution,
     Start,
+    handshake_versions,
     validate,
 )
 from railvbi.distributed.protocol import Drops, size_bounds
@@ -392,11 +395,20 @@ class Participant:
             if ev.tag != "reply":
                 continue
             reply = self._receive(JoinReply, ev)
-            if reply is None or reply.instance_id != self.instance_id:
+            if reply is None:
+                self._refuse_schema(ev)
+                continue
+            if reply.instance_id != self.instance_id:
                 continue
             if not reply.accepted:
                 raise Refused(
                     f"{self.role}: refused by the interface of run {self.run_id!r}: {reply.reason}"
+                )
+            if reply.protocol_version != PROTOCOL_VERSION:
+                raise Refused(
+                    f"{self.role}: the interface of run {self.run_id!r} speaks protocol version "
+                    f"{reply.protocol_version}, this participant {PROTOCOL_VERSION} "
+                    f"(railvbi {__version__}): start both from the same version"
                 )
             self.slot, self.name = reply.slot, reply.participant
             # the token first: if the models cannot be built, its loss tells the interface at once
@@ -409,6 +421,18 @@ class Participant:
             self.log(f"joined run {self.run_id} as {self.name}")
             pub.undeclare()
             return
+
+    def _refuse_schema(self, ev: Event) -> None:
+        """A JoinReply for this process in another schema version: Refused naming both."""
+        found = handshake_versions(JoinReply, ev.payload) if len(ev.payload) <= 65536 else None
+        if found is None or found[2] != self.instance_id or found[0] == SCHEMA_VERSION:
+            return
+        raise Refused(
+            f"{self.role}: the interface of run {self.run_id!r} speaks schema version {found[0]} "
+            f"(protocol version {found[1]}), this participant schema version {SCHEMA_VERSION}, "
+            f"protocol version {PROTOCOL_VERSION} (railvbi {__version__}): start both from the "
+            "same version"
+        )
 
     def _wait_start(self, q: queue.SimpleQueue) -> tuple[Start, bytes]:
         while True:

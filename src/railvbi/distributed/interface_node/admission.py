@@ -6,11 +6,15 @@ import queue
 import re
 import time
 
+from railvbi._version import __version__
 from railvbi.distributed.interface_node.base import NodeBase
 from railvbi.distributed.interface_node.inbox import Drop
 from railvbi.distributed.messages import (
+    PROTOCOL_VERSION,
+    SCHEMA_VERSION,
     Join,
     JoinReply,
+    handshake_versions,
 )
 from railvbi.distributed.participant import RunFailed
 
@@ -59,7 +63,10 @@ class Admission(NodeBase):
             if problem:
                 raise Drop("wrong_claim", problem)
         except Drop as d:
-            return self.drops(ev.key, d.kind, str(d), len(ev.payload))
+            self.drops(ev.key, d.kind, str(d), len(ev.payload))
+            if d.kind == "undecodable":  # a Join of another schema version: say so
+                self._refuse_schema(ev)
+            return
         now = time.monotonic()
         if now - self._answered.get(msg.instance_id, -1.0) < self.REPLY_INTERVAL:
             return  # hellos that queued up while we were busy: one answer is enough
@@ -67,22 +74,44 @@ class Admission(NodeBase):
         self._record(self.keys.join_channel, ev.payload, 0)
         accepted, reason, name = self._assign(msg, claim)
         slot = int(name[len("vehicle") :]) if accepted and name.startswith("vehicle") else -1
+        self._reply(msg.instance_id, accepted, reason, slot, name)
+        if not accepted and self._refused_logged < 20:
+            self._refused_logged += 1
+            more = "; further refusals are not logged" if self._refused_logged == 20 else ""
+            self.log(f"refused {msg.role} {msg.instance_id}: {reason}{more}")
+
+    def _refuse_schema(self, ev) -> None:
+        """Answer a Join of another schema version (which no code of this version can use)
+        with a refusal naming both versions, instead of leaving it to its join timeout."""
+        found = handshake_versions(Join, ev.payload) if len(ev.payload) <= 4096 else None
+        if found is None or found[0] == SCHEMA_VERSION or not found[2]:
+            return
+        schema, protocol, instance = found
+        now = time.monotonic()
+        if now - self._answered.get(instance, -1.0) < self.REPLY_INTERVAL:
+            return
+        self._answered[instance] = now
+        reason = (
+            f"schema version {schema} (protocol version {protocol}) of {instance}: this interface "
+            f"speaks schema version {SCHEMA_VERSION}, protocol version {PROTOCOL_VERSION} (railvbi "
+            f"{__version__}); build the participant from this version's .proto files"
+        )
+        self._reply(instance, False, reason, -1, "")
+        self.log(f"refused {instance}: {reason}")
+
+    def _reply(self, instance: str, accepted: bool, reason: str, slot: int, name: str) -> None:
         reply = JoinReply(
             run_id=self.run_id,
             step=0,
             sender="interface",
             sim_time=0.0,
-            instance_id=msg.instance_id,
+            instance_id=instance,
             accepted=accepted,
             reason=reason,
             slot=slot,
             participant=name if accepted else "",
         )
         self._publish(self._reply_pub, self.keys.join_reply, reply)
-        if not accepted and self._refused_logged < 20:
-            self._refused_logged += 1
-            more = "; further refusals are not logged" if self._refused_logged == 20 else ""
-            self.log(f"refused {msg.role} {msg.instance_id}: {reason}{more}")
 
     def _claim_problem(self, claim: str, msg: Join) -> str:
         """Why a Join on ``join/<claim>`` does not match its content ("" if it does)."""
@@ -104,6 +133,16 @@ class Admission(NodeBase):
         for name, inst in self.assigned.items():
             if inst == msg.instance_id:
                 return True, "", name  # a repeated hello
+        if msg.protocol_version != PROTOCOL_VERSION:
+            return (
+                False,
+                (
+                    f"protocol version {msg.protocol_version} of {msg.role} {msg.instance_id}"
+                    f" ({msg.software_version or 'no software version'}): this interface speaks "
+                    f"protocol version {PROTOCOL_VERSION} (railvbi {__version__}, docs/protocol.md)"
+                ),
+                "",
+            )
         if msg.scenario_sha256 != self.scenario.digest():
             return (
                 False,
