@@ -19,10 +19,12 @@ message type, first differing field) and nothing after it is compared.
   starts first, and a participant repeats its ``Join`` until answered (timing again). So they
   are compared by content, per participant name (the ``participant`` field of the ``JoinReply``
   that answered the instance): every recorded ``Join`` must equal the regenerated ``Join`` of the
-  same participant in every field except ``instance_id`` and ``sender`` (``sender`` is the
-  instance id): run id, step, sim time, schema version, role, scenario hash, requested slot,
-  software version. Every recorded ``JoinReply`` must equal the regenerated one in every field
-  except ``instance_id``: run id, step, sender, sim time, schema version, accepted, reason, slot,
+  same participant in every field except ``instance_id``, ``sender`` (``sender`` is the
+  instance id) and ``software_version`` (which program the participant is: a foreign one, or
+  another railvbi release, gives the same messages; named in the notes when it differs): run id,
+  step, sim time, schema version, role, scenario hash, requested slot, protocol version. Every
+  recorded ``JoinReply`` must equal the regenerated one in every field except ``instance_id``:
+  run id, step, sender, sim time, schema version, accepted, reason, slot,
   participant. The number of repeats is not compared. Joins that were refused (a process that
   did not belong to the run) and joins whose reply is not in the log cannot be regenerated;
   they are skipped and counted in the notes.
@@ -209,7 +211,7 @@ def _requested_slots(scenario, conversations) -> list[int]:
     return slots
 
 
-_JOIN_SKIP = ("instance_id", "sender")
+_JOIN_SKIP = ("instance_id", "sender", "software_version")
 _REPLY_SKIP = ("instance_id",)
 
 
@@ -326,6 +328,7 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
             return None
 
     skipped_dropped = 0
+    software: dict[str, str] = {}  # participant -> the software of its Join, where not ours
     for i, m in enumerate(log.messages):
         mtype = m.schema_name.rpartition(".")[2] or "?"
         if m.schema_name == Dropped.SCHEMA_NAME:
@@ -359,6 +362,8 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
             d = first_difference(msg, other, skip)
             if d is not None:
                 return diverge(i, m.topic, msg.step, mtype, *d)
+            if isinstance(msg, Join) and msg.software_version != cast(Join, other).software_version:
+                software[reply.participant] = msg.software_version
             n_ok += 1
             continue
         if end["kind"] == "abort" and not complete and m.schema_name == Control.SCHEMA_NAME:
@@ -444,6 +449,8 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
         notes.append(f"{skipped_refused} Join/JoinReply messages of refused processes not compared")
     if skipped_unanswered:
         notes.append(f"{skipped_unanswered} Join messages without a recorded reply not compared")
+    for name, version in sorted(software.items()):
+        notes.append(f"{name} was {version!r} (re-run with railvbi's own participant)")
     if log.metadata.get("railvbi_version") and log.metadata["railvbi_version"] != __version__:
         notes.append(
             f"note: recorded with railvbi {log.metadata['railvbi_version']}, re-run with {__version__}"
