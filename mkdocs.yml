@@ -92,6 +92,7 @@ nav:
       - Verification: verification.md
       - Measured agreement: theory/measured.md
   - Reference:
+      - Protocol: protocol.md
       - API: reference/api.md
       - Layout: reference/layout.md
   - Contributing: contributing.md
