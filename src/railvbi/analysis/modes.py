@@ -145,7 +145,14 @@ def scenario_modes(sc: Scenario, count: int = 6) -> dict:
             "track": track,
         },
         "vehicles": [
-            {"index": k, "kind": tv.model.kind, "modes": vehicle_modes(_rigid_lateral(sc, k, tv.model))}
+            {
+                "index": k,
+                "kind": tv.model.kind,
+                # an external vehicle's matrices are its own process's: no modes here
+                "modes": []
+                if tv.model.kind == "external"
+                else vehicle_modes(_rigid_lateral(sc, k, tv.model)),
+            }
             for k, tv in enumerate(train.vehicles)
         ],
     }

@@ -78,6 +78,7 @@ def run_scenario(
     """
     from railvbi.analysis.state_guard import StateDiverged, StateGuard, numerics
 
+    refuse_external(sc)
     solver = solver or sc.solver
     step = 0
     model_error = model_error_of(sc)
@@ -166,6 +167,40 @@ def model_error_of(sc: Scenario):
     return model_error
 
 
+def refuse_external(sc: Scenario, what: str = "an in-process run") -> None:
+    """InputError if ``sc`` has an external vehicle (``kind = "external"``): only a distributed
+    run, where that vehicle is a process of its own, can run it."""
+    if sc.external_slots:
+        k = sc.external_slots[0]
+        raise InputError(
+            f'{sc.path}: vehicle {k} is external (kind = "external"), which {what} cannot '
+            "integrate: run it distributed (railvbi run --transport zenoh starts the rest and "
+            "waits for it; docs/protocol.md)"
+        )
+
+
+def stand_in_train(sc: Scenario):
+    """``sc.build_train()`` with each external vehicle replaced by moving forces of its static
+    loads at its contacts: what can be built and checked here of a run with external vehicles
+    (the bridge, the rail under every contact)."""
+    from railvbi.vehicle.models import VehicleModel
+    from railvbi.vehicle.train import Train, TrainVehicle
+
+    train = sc.build_train()
+    out = []
+    for tv in train.vehicles:
+        m = tv.model
+        if m.kind == "external":
+            z = np.zeros((0, 0))
+            n = m.n_contacts
+            m = VehicleModel(
+                "moving_force", (), z, z, z, np.zeros(0), np.zeros((0, n)), m.contact_offsets,
+                m.static_contact_forces,
+            )  # fmt: skip
+        out.append(TrainVehicle(m, tv.position))
+    return Train(tuple(out))
+
+
 def check_models(sc: Scenario) -> None:
     """Build what :func:`run_scenario` builds before its first step (the train, the bridge and its
     solver, the rail under the contacts, the bridge's modes), under the same checks: raises
@@ -174,7 +209,7 @@ def check_models(sc: Scenario) -> None:
     from railvbi.analysis.state_guard import numerics
 
     with numerics(model_error_of(sc)):
-        train = sc.build_train()
+        train = stand_in_train(sc) if sc.external_slots else sc.build_train()
         sim = build_simulation(sc, train, sc.n_steps(train))
         sim.initialize()
         modal_reports(sc, sim.bridge.model)

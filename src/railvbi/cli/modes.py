@@ -80,7 +80,9 @@ def run(args) -> int:
     for v in report["vehicles"]:
         print(f"vehicle{v['index']} ({v['kind']}), wheels held on a rigid rail:")
         if not v["modes"]:
-            print("  no DOFs")
+            print(
+                "  its own process's model: not known here" if v["kind"] == "external" else "  no DOFs"
+            )
         for m in v["modes"]:
             print(f"  {m['frequency_hz']:10.4f} Hz  {m['dominant_dof']}")
     for h in report.get("hunting", []):

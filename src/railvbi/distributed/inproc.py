@@ -14,6 +14,7 @@ import time
 from railvbi.analysis.results import RunResult
 from railvbi.distributed.bridge_node import BridgeNode
 from railvbi.distributed.interface_node.loop import InterfaceNode
+from railvbi.distributed.messages import JoinReply, Solution, Start
 from railvbi.distributed.participant import Participant, Timeouts
 from railvbi.distributed.transport import InMemoryBus
 from railvbi.distributed.vehicle_node import VehicleNode
@@ -28,6 +29,50 @@ def participant_count(scenario: Scenario) -> int:
     return vehicle_count(scenario)
 
 
+class _Recorded:
+    """A message already encoded: ``to_bytes`` gives its bytes as recorded."""
+
+    def __init__(self, payload: bytes):
+        self._payload = payload
+
+    def to_bytes(self) -> bytes:
+        return self._payload
+
+
+class RecordedVehicle(Participant):
+    """An external vehicle of a recorded run played back: it joins for ``slot`` and sends, for
+    every step, the payload that vehicle sent in the recorded run (``payloads[step]``), so that
+    the rest of the run can be regenerated around it (``railvbi replay --verify``)."""
+
+    role = "vehicle"
+
+    def __init__(self, transport, scenario, run_id, slot: int, payloads: dict[int, bytes], timeouts):
+        super().__init__(transport, scenario, run_id, slot, timeouts)
+        self.payloads = payloads
+
+    def setup(self, reply: JoinReply) -> None:
+        """Nothing to build: the messages are recorded."""
+
+    @property
+    def data_key(self) -> str:
+        return self.keys.vehicle_data(self.slot)
+
+    def _recorded(self, step: int) -> bytes:
+        try:
+            return self.payloads[step]
+        except KeyError:
+            raise ValueError(f"the log has no message of step {step} from vehicle{self.slot}") from None
+
+    def initialize(self, start: Start):
+        return _Recorded(self._recorded(0))
+
+    def data_bytes(self, step: int) -> bytes:
+        return self._recorded(step)
+
+    def advance(self, solution: Solution) -> None:
+        """Nothing to integrate: the next message is recorded."""
+
+
 def run_in_memory(
     scenario: Scenario,
     run_id: str = "inmemory",
@@ -38,6 +83,7 @@ def run_in_memory(
     requested_slots=None,
     bus: InMemoryBus | None = None,
     participants_hook=None,
+    recorded: dict[int, dict[int, bytes]] | None = None,
 ) -> RunResult:
     """Run ``scenario`` with the interface in this thread and every participant in its own.
 
@@ -45,7 +91,10 @@ def run_in_memory(
     adjust the interface node before it runs (tests), ``participants_hook(nodes)`` sees the
     participant nodes before they start (tests). ``requested_slots``: the slot each vehicle
     process asks for (-1: any; default all -1). ``bus``: the bus to use (tests that add other
-    sessions to it). Participant errors are re-raised.
+    sessions to it). ``recorded``: per external vehicle slot (``kind = "external"``), its
+    recorded messages by step, played back by a :class:`RecordedVehicle` (a run with external
+    vehicles needs them: nothing here can integrate those vehicles). Participant errors are
+    re-raised.
     """
     bus = bus or InMemoryBus()
     n = participant_count(scenario)
@@ -53,6 +102,18 @@ def run_in_memory(
     if len(slots) != n:
         raise ValueError(f"requested_slots: {len(slots)} values for {n} vehicle processes")
     nodes: list[Participant] = [BridgeNode(bus.session(), scenario, run_id, timeouts=timeouts)]
+    external = scenario.external_slots
+    if external:
+        from railvbi.analysis.run import refuse_external
+
+        if recorded is None or set(external) - set(recorded):
+            refuse_external(scenario, "a run in memory")
+        assert recorded is not None
+        internal = [k for k, v in enumerate(scenario.build_train().vehicles) if v.model.is_constrained]
+        slots = [k for k in internal if k not in external]
+        nodes += [
+            RecordedVehicle(bus.session(), scenario, run_id, k, recorded[k], timeouts) for k in external
+        ]
     nodes += [VehicleNode(bus.session(), scenario, run_id, slot, timeouts) for slot in slots]
     if shuffle_seed is not None:
         random.Random(shuffle_seed).shuffle(nodes)

@@ -231,6 +231,8 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
                     f"{prefix}.primary_stiffness_x",
                     "must be > 0 (it is all that restrains the wheelset yaw)",
                 )
+        if kind == "external":
+            _check_external(checked, prefix, file)
         if checked["repeat"] > 1 and checked["spacing"] is None:
             raise ScenarioError(file, f"{prefix}.spacing", "required when repeat > 1")
         for k in range(checked["repeat"]):
@@ -287,11 +289,44 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
     return sc
 
 
+def _check_external(v: dict, prefix: str, file: str) -> None:
+    """The layout of a ``kind = "external"`` vehicle (docs/guide/distributed.md, External
+    vehicles): as many static loads as contacts, ascending offsets, one name per DOF."""
+    offsets, loads = v["contact_offsets"], v["static_loads"]
+    if any(b < a for a, b in zip(offsets, offsets[1:], strict=False)) or offsets[0] != 0.0:
+        raise ScenarioError(
+            file, f"{prefix}.contact_offsets", "must start at 0 (the front contact) and ascend"
+        )
+    if len(loads) != len(offsets):
+        raise ScenarioError(
+            file,
+            f"{prefix}.static_loads",
+            f"{len(loads)} values for {len(offsets)} contacts (one per contact_offsets entry)",
+        )
+    if len(offsets) > v["n_dof"]:
+        raise ScenarioError(
+            file, f"{prefix}.n_dof", f"{v['n_dof']} DOFs cannot follow {len(offsets)} contacts"
+        )
+    names = v["dof_names"]
+    if names is not None and len(names) != v["n_dof"]:
+        raise ScenarioError(file, f"{prefix}.dof_names", f"{len(names)} names for n_dof = {v['n_dof']}")
+
+
 def _validate_contact(table, vehicles: list[dict], run: dict, file: str) -> dict:
     """The ``[contact]`` table (docs/guide/contact.md): keys, ranges and what the
     vehicles and the solver support. With ``lateral = "creep"`` every (car3d) vehicle entry gets
     its creep settings under ``"creep"`` (the model is built from them: ``build_vehicle``)."""
     contact = validate_table(table, CONTACT, "contact", file)
+    if any(v["kind"] == "external" for v in vehicles):
+        if run["solver"] != "llm":
+            raise ScenarioError(
+                file, "run.solver", 'external vehicles run distributed: run.solver must be "llm"'
+            )
+        for key in ("vertical", "lateral"):
+            if contact[key] != "rigid":
+                raise ScenarioError(
+                    file, f"contact.{key}", "external vehicles need rigid contact (the default)"
+                )
     if contact["vertical"] != "rigid" and run["solver"] == "iterative":
         raise ScenarioError(
             file,

@@ -17,6 +17,7 @@ from railvbi.vehicle.models import (
     Car2dParams,
     VehicleModel,
     car2d,
+    external,
     moving_force,
     sprung_mass,
 )
@@ -83,6 +84,11 @@ class Scenario:
         """SHA-256 of the canonical JSON of the effective scenario (identifies a run's inputs)."""
         text = json.dumps(self.raw, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
+
+    @property
+    def external_slots(self) -> tuple[int, ...]:
+        """Train indexes of the ``kind = "external"`` vehicles (processes railvbi does not start)."""
+        return tuple(k for k, v in enumerate(self.vehicles) if v["kind"] == "external")
 
     def build_train(self) -> Train:
         """The train: one :class:`TrainVehicle` per (expanded) vehicle entry."""
@@ -160,6 +166,8 @@ def build_vehicle(v: dict) -> VehicleModel:
         return moving_force(v["load"])
     if v["kind"] == "sprung_mass":
         return sprung_mass(v["mass"], v["stiffness"], v["damping"], v["wheel_mass"])
+    if v["kind"] == "external":
+        return external(v["n_dof"], v["contact_offsets"], v["static_loads"], v["dof_names"])
     if v["kind"] == "car3d":
         model = car3d(Car3dParams(**{k: v[k] for k in Car3dParams.__dataclass_fields__}))
         return with_creep(model, **v["creep"]) if v.get("creep") else model

@@ -173,7 +173,7 @@ BRIDGE = {
 
 
 VEHICLE_COMMON = {
-    "kind": Field("str", choices=("moving_force", "sprung_mass", "car2d", "car3d")),
+    "kind": Field("str", choices=("moving_force", "sprung_mass", "car2d", "car3d", "external")),
     "position": Field("float", 0.0),
     "repeat": Field("int", 1, ge=1, le=1000),
     "spacing": Field("float", None, gt=0.0),
@@ -199,6 +199,13 @@ VEHICLE = {
             )
             for name in Car2dParams.__dataclass_fields__
         },
+    },
+    # a vehicle of its own process that railvbi does not build (docs/protocol.md): its layout only
+    "external": {
+        "n_dof": Field("int", ge=1, le=100000),
+        "contact_offsets": Field("floats", ge=0.0),  # [m] behind the front contact, ascending
+        "static_loads": Field("floats", gt=0.0),  # [N] static contact forces on a smooth rail
+        "dof_names": Field("strs", None),
     },
     "car3d": {
         "preset": Field("str", None, choices=tuple(CAR3D_PRESETS)),

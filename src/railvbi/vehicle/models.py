@@ -225,3 +225,39 @@ def car2d(p: Car2dParams) -> VehicleModel:
     W[6:, :] = np.eye(4)
     offsets = np.array([0.0, p.wheelbase, p.bogie_spacing, p.bogie_spacing + p.wheelbase])
     return VehicleModel("car2d", CAR2D_DOFS, M, C, K, F, W, offsets)
+
+
+@dataclass(frozen=True)
+class ExternalModel(VehicleModel):
+    """A vehicle railvbi does not build: it runs as a process of its own (docs/protocol.md) and
+    only its layout is known here, the DOF count, the contacts and their static loads. Its
+    matrices are zero placeholders: nothing in this process integrates it (an in-process run
+    refuses it)."""
+
+    static_loads: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def static_contact_forces(self) -> np.ndarray:
+        """The static loads the scenario gives [N] (the vehicle's own, on a smooth rigid rail)."""
+        return np.array(self.static_loads, dtype=float)
+
+
+def external(n_dof: int, contact_offsets, static_loads, dof_names=None) -> ExternalModel:
+    """The layout of an external vehicle: ``n_dof`` DOFs (named ``dof_names``, default
+    ``dof0`` ...), contacts at ``contact_offsets`` [m] behind the front one with
+    ``static_loads`` [N]."""
+    n = int(n_dof)
+    offsets = np.asarray(contact_offsets, dtype=float)
+    names = tuple(dof_names) if dof_names else tuple(f"dof{i}" for i in range(n))
+    z = np.zeros((n, n))
+    return ExternalModel(
+        "external",
+        names,
+        z,
+        z,
+        z,
+        np.zeros(n),
+        np.zeros((n, offsets.size)),
+        offsets,
+        static_loads=np.asarray(static_loads, dtype=float),
+    )

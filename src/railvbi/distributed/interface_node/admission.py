@@ -34,7 +34,11 @@ class Admission(NodeBase):
         while not (len(self.assigned) == len(self.names) and self.alive >= set(self.names)):
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                missing = [n for n in self.names if n not in self.assigned or n not in self.alive]
+                missing = [
+                    n + (" (external)" if n in self.external else "")
+                    for n in self.names
+                    if n not in self.assigned or n not in self.alive
+                ]
                 raise self._join_timeout(missing)
             self._check_interrupt()
             try:

@@ -55,6 +55,7 @@ class NodeBase:
         self.lateral = "y" in scenario.monitor_components
         self.vehicle_slots = [k for k, v in enumerate(self.train.vehicles) if v.model.is_constrained]
         self.names = [f"vehicle{k}" for k in self.vehicle_slots] + ["bridge"]
+        self.external = {f"vehicle{k}" for k in scenario.external_slots}  # not railvbi's
         # the participant each data key belongs to
         self._owner = {self.keys.vehicle_data(k): f"vehicle{k}" for k in self.vehicle_slots}
         self._owner[self.keys.bridge_data] = "bridge"

@@ -166,12 +166,25 @@ class Inbox(NodeBase):
         try:
             self._check(msg, name, step)
         except Drop as d:
+            if d.kind == "wrong_length" and name in self.external:
+                self._drop_data(name, ev, d)
+                raise self._abort(self._misfit(name, d), name) from None
             return self._drop_data(name, ev, d)
         self._record(ev.key, ev.payload, msg.step)
         self._used[name][step] = ev.payload
         got[name] = msg
         if step == self.n_steps + 1:
             self.finished.add(name)
+
+    def _misfit(self, name: str, d: Drop) -> str:
+        """Why the external vehicle ``name`` does not fit the scenario (its message ``d``)."""
+        slot = int(name[len("vehicle") :])
+        m = self.train.vehicles[slot].model
+        return (
+            f"the external {name} does not fit the scenario: {d}; the scenario gives {name} "
+            f"n_dof = {m.n_dof} and {m.n_contacts} contacts (its [[vehicles]] entry of kind "
+            '"external")'
+        )
 
     def _duplicate(self, name: str, ev, kept: bytes | None) -> None:
         """A second message of ``name`` for a step whose message was ``kept``."""

@@ -62,9 +62,11 @@ from railvbi.distributed.messages import (
     Dropped,
     Join,
     JoinReply,
+    Keys,
     Message,
     MessageError,
     Start,
+    VehicleData,
     decode,
     schema_name_for_key,
 )
@@ -199,6 +201,25 @@ def _conversations(items) -> tuple[dict[str, tuple[Join, JoinReply]], dict[str, 
     return conv, replies
 
 
+def _external_messages(log: RunLog, scenario, run_id: str) -> dict[int, dict[int, bytes]] | None:
+    """Per external vehicle slot of ``scenario``, its recorded ``VehicleData`` payloads by step
+    (the first of each step), which the re-run plays back; None without external vehicles."""
+    if not scenario.external_slots:
+        return None
+    keys = Keys(run_id)
+    topics = {keys.vehicle_data(k): k for k in scenario.external_slots}
+    out: dict[int, dict[int, bytes]] = {k: {} for k in scenario.external_slots}
+    for m in log.messages:
+        k = topics.get(m.topic)
+        if k is not None:
+            try:
+                step = VehicleData.from_bytes(m.payload).step
+            except MessageError:
+                continue
+            out[k].setdefault(step, m.payload)
+    return out
+
+
 def _requested_slots(scenario, conversations) -> list[int]:
     """The slot each vehicle process of the re-run asks for: that of the recorded run where a
     vehicle asked for the slot it got (a secure run: every vehicle names its slot), else -1."""
@@ -247,9 +268,12 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
     sc = rebuild_scenario(log)
     run_id = log.metadata["run_id"]
     cap = CaptureRecorder()
-    kwargs = {} if timeouts is None else {"timeouts": timeouts}
+    kwargs: dict[str, Any] = {} if timeouts is None else {"timeouts": timeouts}
     rec_conv, rec_replies = _conversations((m.schema_name, m.topic, m.payload) for m in log.messages)
     rerun_failed = ""
+    recorded = _external_messages(log, sc, run_id)
+    if recorded is not None:
+        kwargs["recorded"] = recorded
     try:
         run_in_memory(
             sc, run_id=run_id, recorder=cap, requested_slots=_requested_slots(sc, rec_conv), **kwargs
@@ -449,8 +473,13 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
         notes.append(f"{skipped_refused} Join/JoinReply messages of refused processes not compared")
     if skipped_unanswered:
         notes.append(f"{skipped_unanswered} Join messages without a recorded reply not compared")
+    for k in sc.external_slots:
+        notes.append(
+            f"vehicle{k} is external: its recorded messages were played back into the re-run "
+            "(what the others sent in answer to them was compared)"
+        )
     for name, version in sorted(software.items()):
-        notes.append(f"{name} was {version!r} (re-run with railvbi's own participant)")
+        notes.append(f"{name} ran {version!r}, not railvbi {__version__}")
     if log.metadata.get("railvbi_version") and log.metadata["railvbi_version"] != __version__:
         notes.append(
             f"note: recorded with railvbi {log.metadata['railvbi_version']}, re-run with {__version__}"
