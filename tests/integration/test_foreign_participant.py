@@ -10,13 +10,18 @@ from __future__ import annotations
 
 import ast
 import json
+import queue
+import re
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import railvbi
+from conftest import CLI, railvbi
+from external_scenario import mixed_text
 from test_distributed import Procs
 from test_security import start_router, wait_run
 
@@ -159,3 +164,149 @@ def test_foreign_car2d_joins_a_secure_run(procs, scenario, builtin, tmp_path):
     assert all(rc == 0 for rc, _ in res.values()), res
     assert json.loads((out / "summary.json").read_text())["run_id"] == "secure-f1"
     assert _compare(out, builtin) <= 1e-12
+
+
+# -- mixed runs: `railvbi run --transport zenoh` starts the rest and waits for the external one ----
+
+
+class Launcher:
+    """``railvbi run ... --transport zenoh`` with its stderr read line by line (bounded waits)."""
+
+    def __init__(self, procs: Procs, *args):
+        self.p = procs.start("launcher", [*CLI, "run", *map(str, args), "--transport", "zenoh"])
+        self.lines: queue.SimpleQueue = queue.SimpleQueue()
+        self.err: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.p.stderr:
+            self.err.append(line)
+            self.lines.put(line)
+
+    def waiting_line(self, timeout: float = 120.0) -> tuple[str, str]:
+        """(run id, endpoint) of the launcher's line for the external vehicle."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            m = re.search(
+                r"external vehicle0: start it with run id (\S+), slot 0, connecting to (\S+)", line
+            )
+            if m:
+                return m[1], m[2]
+        raise AssertionError(f"no line for the external vehicle within {timeout} s: {self.err}")
+
+    def wait(self, timeout: float) -> int:
+        rc = self.p.wait(timeout=timeout)
+        time.sleep(0.2)  # the reader thread takes the last lines
+        return rc
+
+
+def mixed_scenario(tmp_path: Path, n_dof: int = 10) -> Path:
+    """The ICE3 example of ``scenario`` with its front coach external (of ``n_dof`` DOFs)."""
+    text = mixed_text(duration=0.3)
+    if n_dof != 10:
+        extra = ", ".join(f'"extra{i}"' for i in range(n_dof - 10))
+        text = text.replace("n_dof = 10", f"n_dof = {n_dof}")
+        text = text.replace('"wheelset4.z"]', f'"wheelset4.z", {extra}]')
+    path = tmp_path / "mixed.toml"
+    path.write_text(text)
+    return path
+
+
+def children_alive(pid: int) -> list[int]:
+    """PIDs whose parent is ``pid`` (read-only: /proc)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def test_a_mixed_run_is_the_all_builtin_run(procs, builtin, tmp_path):
+    """The ICE3 example with its front coach ``kind = "external"``: the launcher starts the
+    interface, the bridge and the three built-in coaches and waits; the example joins as
+    vehicle0. Measured: histories byte-identical to the all-built-in in-process run; the log
+    verifies (the external vehicle's messages played back, everything else regenerated)."""
+    sc = mixed_scenario(tmp_path)
+    out = tmp_path / "out"
+    launcher = Launcher(procs, sc, "--out", out, "--join-timeout", 120)
+    run_id, endpoint = launcher.waiting_line()
+    procs.start(
+        "foreign",
+        foreign_command("--scenario", sc, "--run-id", run_id, "--slot", 0, "--connect", endpoint,
+                        "--preset", "ice3", "--join-timeout", 120),
+    )  # fmt: skip
+    assert launcher.wait(240) == 0, "".join(launcher.err)
+    cols, data = read_histories(out / "histories.csv")
+    assert list(cols) == list(builtin[0])
+    # exact: measured byte-identical (the example repeats the built-in car2d's operations)
+    assert np.asarray(data).tobytes() == builtin[1].tobytes()
+    v = railvbi("replay", out / "run.mcap", "--verify", timeout=240)
+    assert v.returncode == 0, v.stdout + v.stderr
+    assert "vehicle0 is external" in v.stdout
+
+
+def test_an_external_vehicle_that_never_joins_is_named(procs, tmp_path):
+    sc = mixed_scenario(tmp_path)
+    launcher = Launcher(procs, sc, "--out", tmp_path / "out", "--join-timeout", 3)
+    rc = launcher.wait(120)
+    text = "".join(launcher.err)
+    assert rc == 1, text
+    assert "missing vehicle0 (external)" in text
+    assert not children_alive(launcher.p.pid)
+    assert not (tmp_path / "out" / "histories.csv").exists()
+
+
+def test_an_external_vehicle_of_other_dof_counts_is_refused_by_name(procs, tmp_path):
+    """The scenario says 12 DOFs, the example has 10: the interface aborts at its first message,
+    naming it and both counts; everyone exits non-zero."""
+    sc = mixed_scenario(tmp_path, 12)
+    launcher = Launcher(procs, sc, "--out", tmp_path / "out", "--join-timeout", 120)
+    run_id, endpoint = launcher.waiting_line()
+    foreign = procs.start(
+        "foreign",
+        foreign_command("--scenario", sc, "--run-id", run_id, "--slot", 0, "--connect", endpoint,
+                        "--preset", "ice3", "--join-timeout", 120),
+    )  # fmt: skip
+    rc = launcher.wait(120)
+    text = "".join(launcher.err)
+    assert rc == 1, text
+    assert "the external vehicle0 does not fit the scenario" in text
+    assert "u has 10 values, expected 12" in text and "n_dof = 12" in text
+    assert foreign.wait(60) == 1
+    assert not children_alive(launcher.p.pid)
+
+
+def test_a_protocol_version_mismatch_is_refused_in_one_line(procs, scenario, tmp_path):
+    """The example given a schema file of protocol version 2 (only the file changes): the
+    interface refuses it, the example exits 2 with one line naming both versions."""
+    from google.protobuf import descriptor_pb2
+
+    from railvbi.distributed.messages import PROTOCOL_VERSION, proto_files
+
+    fds = descriptor_pb2.FileDescriptorSet.FromString(Path(proto_files()["descriptor_set"]).read_bytes())
+    enum = next(e for e in fds.file[0].enum_type if e.name == "ProtocolVersion")
+    enum.value[1].number = PROTOCOL_VERSION + 1
+    schema = tmp_path / "messages.binpb"
+    schema.write_bytes(fds.SerializeToString())
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    extra = ["--out", str(tmp_path / "o"), "--join-timeout", "20"]
+    procs.start("interface", service_command("interface", str(scenario), (), "pv", endpoint, extra))
+    foreign = procs.start(
+        "foreign",
+        foreign_command("--scenario", scenario, "--run-id", "pv", "--slot", 0, "--connect", endpoint,
+                        "--schema", schema, "--join-timeout", 60),
+    )  # fmt: skip
+    _, err = foreign.communicate(timeout=90)
+    assert foreign.returncode == 2, err
+    assert err.count("\n") == 1
+    assert f"protocol version {PROTOCOL_VERSION + 1} of vehicle" in err
+    assert f"speaks protocol version {PROTOCOL_VERSION}" in err
