@@ -301,6 +301,11 @@ class Participant:
         cfg = zenoh.Config()
         mode = "client" if a.secure else a.mode
         cfg.insert_json5("mode", json.dumps(mode))
+        if mode == "client":  # keep trying to reach the router for 30 s (it may start later)
+            cfg.insert_json5("connect/timeout_ms", '{"router": -1, "peer": -1, "client": 30000}')
+            cfg.insert_json5(
+                "connect/exit_on_failure", '{"router": false, "peer": false, "client": true}'
+            )
         cfg.insert_json5("connect/endpoints", json.dumps([a.connect]))
         cfg.insert_json5("listen/endpoints", "[]")
         cfg.insert_json5("scouting/multicast/enabled", "false")

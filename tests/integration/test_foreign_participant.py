@@ -192,7 +192,7 @@ class Launcher:
             except queue.Empty:
                 continue
             m = re.search(
-                r"external vehicle0: start it with run id (\S+), slot 0, connecting to (\S+)", line
+                r"external vehicle0: start it with run id (\S+), slot 0, connecting to ([^,\s]+)", line
             )
             if m:
                 return m[1], m[2]
@@ -310,3 +310,28 @@ def test_a_protocol_version_mismatch_is_refused_in_one_line(procs, scenario, tmp
     assert err.count("\n") == 1
     assert f"protocol version {PROTOCOL_VERSION + 1} of vehicle" in err
     assert f"speaks protocol version {PROTOCOL_VERSION}" in err
+
+
+def test_a_secure_mixed_run_gives_the_external_vehicle_its_identity(procs, builtin, tmp_path):
+    """``railvbi run --transport zenoh --secure DIR``: the launcher starts the router, the
+    interface, the bridge and the built-in coaches with their identities and names the external
+    vehicle's identity folder; the example joins through the router with it."""
+    sc_path = mixed_scenario(tmp_path)
+    sc = load_scenario(sc_path)
+    certs = issue(tmp_path / "certs", "secure-m1", participant_names(sc), scenario_sha256=sc.digest())
+    out = tmp_path / "out"
+    launcher = Launcher(procs, sc_path, "--out", out, "--join-timeout", 20, "--secure", certs)
+    run_id, endpoint = launcher.waiting_line()
+    assert run_id == "secure-m1" and endpoint.startswith("tls/127.0.0.1:")
+    assert f"its identity {certs / 'vehicle0'}" in "".join(launcher.err)
+    foreign = procs.start(
+        "foreign",
+        foreign_command("--scenario", sc_path, "--secure", certs / "vehicle0", "--connect", endpoint,
+                        "--preset", "ice3", "--join-timeout", 120),
+    )  # fmt: skip
+    rc = launcher.wait(240)
+    _, ferr = foreign.communicate(timeout=60)
+    assert rc == 0, "".join(launcher.err) + ferr
+    cols, data = read_histories(out / "histories.csv")
+    # exact: measured byte-identical (as the open mixed run)
+    assert np.asarray(data).tobytes() == builtin[1].tobytes()

@@ -112,3 +112,46 @@ def test_a_recorded_external_vehicle_played_back_gives_the_builtin_run(mixed):
     mixed_run = run_in_memory(load_scenario(mixed), run_id="r1", recorded={0: front})
     assert mixed_run.columns == ref.columns
     assert mixed_run.data.tobytes() == ref.data.tobytes()
+
+
+def test_compose_and_the_launcher_leave_the_external_slot_to_its_own_process(mixed, tmp_path):
+    """Compose starts the three built-in coaches only (VEHICLES = 3), a secure stack has a
+    service per built-in slot and an identity for the external one too."""
+    from railvbi.distributed.compose import RunSettings, compose_env, vehicle_slots
+
+    sc = load_scenario(mixed)
+    assert vehicle_slots(sc) == [1, 2, 3]
+    env = compose_env(RunSettings(mixed, tmp_path / "out", secure=False))
+    assert env["VEHICLES"] == "3"
+
+
+def test_a_vehicle_asking_for_any_slot_never_gets_the_external_one(mixed):
+    """Three built-in vehicles asking for any slot take 1, 2, 3 (not 0, the external one's);
+    with the recorded front coach the run completes."""
+    ref_sc = load_scenario(TRAIN, ["run.duration=0.1"])
+
+    class Keep:
+        messages: list = []
+
+        def record(self, key, payload, step):
+            self.messages.append((key, payload, step))
+
+        def flush(self):
+            pass
+
+    keep = Keep()
+    run_in_memory(ref_sc, run_id="r1", recorder=keep)
+    front = {}
+    for key, payload, step in keep.messages:
+        if key == "railvbi/r1/vehicle/0/data":
+            front.setdefault(step, payload)
+    nodes = []
+    run_in_memory(
+        load_scenario(mixed),
+        run_id="r1",
+        recorded={0: front},
+        requested_slots=[-1, -1, -1],
+        participants_hook=nodes.extend,
+    )
+    slots = sorted(n.slot for n in nodes if n.role == "vehicle" and type(n).__name__ == "VehicleNode")
+    assert slots == [1, 2, 3]

@@ -87,9 +87,15 @@ class StackError(RunError, RuntimeError):
 
 
 def vehicle_slots(scenario: Scenario) -> list[int]:
-    """The train indexes (slots) of the vehicles with DOFs: one vehicle process each. Moving
-    forces ride on the bridge and need none."""
-    return [k for k, v in enumerate(scenario.build_train().vehicles) if v.model.is_constrained]
+    """The train indexes (slots) of the vehicles railvbi runs, one vehicle process each: those
+    with DOFs but the external ones (``kind = "external"``: processes of their own, started by
+    whoever brings them). Moving forces ride on the bridge and need none."""
+    external = set(scenario.external_slots)
+    return [
+        k
+        for k, v in enumerate(scenario.build_train().vehicles)
+        if v.model.is_constrained and k not in external
+    ]
 
 
 def vehicle_count(scenario: Scenario) -> int:
@@ -235,7 +241,9 @@ def _write_run_folder(folder: Path, settings: RunSettings, base: Path) -> Path:
             max_message_size=session_limit(sc),
         )
         (certs / "ca-key.pem").unlink()
-        text = secure_compose_text(folder, base, [n for n in names if n.startswith("vehicle")])
+        external = {f"vehicle{k}" for k in sc.external_slots}  # identities, not services
+        vehicles = [n for n in names if n.startswith("vehicle") and n not in external]
+        text = secure_compose_text(folder, base, vehicles)
         (tmp / RUN_FILE).write_text(text)
         if folder.exists():
             shutil.rmtree(folder)

@@ -22,8 +22,8 @@ from railvbi.scenario.model import Scenario
 
 
 def participant_count(scenario: Scenario) -> int:
-    """Number of vehicle processes a run needs (vehicles with DOFs; moving forces ride on the
-    bridge)."""
+    """Number of vehicle processes a run needs (vehicles with DOFs but the external ones;
+    moving forces ride on the bridge)."""
     from railvbi.distributed.compose import vehicle_count
 
     return vehicle_count(scenario)
@@ -109,8 +109,6 @@ def run_in_memory(
         if recorded is None or set(external) - set(recorded):
             refuse_external(scenario, "a run in memory")
         assert recorded is not None
-        internal = [k for k, v in enumerate(scenario.build_train().vehicles) if v.model.is_constrained]
-        slots = [k for k in internal if k not in external]
         nodes += [
             RecordedVehicle(bus.session(), scenario, run_id, k, recorded[k], timeouts) for k in external
         ]

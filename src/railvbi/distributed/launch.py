@@ -491,32 +491,19 @@ def run_embedded(
             ),
         )
     )
+    # railvbi starts the others and waits for the external ones (their slots go to them only)
     external = [f"vehicle{k}" for k in sc.external_slots]
-    vehicles = [n for n in ids if n.startswith("vehicle")] or [None] * participant_count(sc)
-    if external:  # railvbi starts the others, each claiming its slot, and waits for these
-        from railvbi.distributed.compose import vehicle_slots
-
-        slots = [k for k in vehicle_slots(sc) if k not in sc.external_slots]
-        vehicles = [f"vehicle{k}" for k in slots]
+    vehicles = [n for n in ids if n.startswith("vehicle") and n not in external] or [
+        None
+    ] * participant_count(sc)
     for i, name in enumerate(vehicles):
-        extra = timeouts
-        if name is not None and secure is None:
-            extra = [*timeouts, "--slot", name[len("vehicle") :]]
         cmds.append(
             (
                 f"vehicle process {i}",
                 service_command(
-                    "vehicle", scenario_path, overrides, run_id, endpoint, extra, ids.get(name)
+                    "vehicle", scenario_path, overrides, run_id, endpoint, timeouts, ids.get(name)
                 ),
             )
-        )
-    for name in external:
-        where = f", its identity {ids[name]}" if name in ids else ""
-        print(
-            f"railvbi: waiting up to {join_timeout:g} s for the external {name}: start it with run "
-            f"id {run_id}, slot {name[len('vehicle') :]}, connecting to {endpoint}{where}",
-            file=sys.stderr,
-            flush=True,
         )
     if order_seed is not None:
         import random
@@ -533,6 +520,14 @@ def run_embedded(
         for name, cmd in cmds:
             procs.append(
                 (name, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent))
+            )
+        for name in external:  # the others are on their way: say where this one connects
+            where = f", its identity {ids[name]}" if name in ids else ""
+            print(
+                f"railvbi: waiting up to {join_timeout:g} s for the external {name}: start it with "
+                f"run id {run_id}, slot {name[len('vehicle') :]}, connecting to {endpoint}{where}",
+                file=sys.stderr,
+                flush=True,
             )
         return supervise(procs, grace=step_timeout + 5.0, helpers=helpers)
     except KeyboardInterrupt:

@@ -171,7 +171,12 @@ class Admission(NodeBase):
             return True, "", "bridge"
         if msg.role != "vehicle":
             return False, f"unknown role {msg.role!r}", ""
-        free = [s for s in self.vehicle_slots if f"vehicle{s}" not in self.assigned]
+        # an external vehicle's slot goes only to a Join that names it
+        free = [
+            s
+            for s in self.vehicle_slots
+            if f"vehicle{s}" not in self.assigned and f"vehicle{s}" not in self.external
+        ]
         if msg.requested_slot >= 0:
             wanted = f"vehicle{msg.requested_slot}"
             if msg.requested_slot not in self.vehicle_slots:

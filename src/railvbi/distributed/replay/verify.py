@@ -226,7 +226,7 @@ def _requested_slots(scenario, conversations) -> list[int]:
     train = scenario.build_train()
     slots = []
     for k, v in enumerate(train.vehicles):
-        if v.model.is_constrained:
+        if v.model.is_constrained and k not in scenario.external_slots:
             pair = conversations.get(f"vehicle{k}")
             slots.append(k if pair is not None and pair[0].requested_slot == k else -1)
     return slots
