@@ -105,3 +105,18 @@ ns["Schema"].__init__ = init
     p = kit("--cases", "join", patch=patch)
     assert p.returncode == 1
     assert " J3 " in lines(p.stdout)["join"] and "protocol_version 9" in p.stdout
+
+
+@pytest.mark.parametrize("role", ["vehicle", "bridge"])
+def test_railvbis_own_services_pass_the_kit(role):
+    """The reference implementation follows the rules the kit checks (and the bridge kit runs:
+    the candidate as the bridge, every vehicle railvbi's)."""
+    service = [sys.executable, "-m", "railvbi.cli", "service", role, "--scenario", "{scenario}"]
+    service += ["--run-id", "{run_id}", "--connect", "{endpoint}", "--quiet"]
+    service += ["--step-timeout", "{step_timeout}", "--join-timeout", "{join_timeout}"]
+    if role == "vehicle":
+        service += ["--slot", "{slot}"]
+    p = railvbi("conformance", role, "--", *service, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    kind = "car2d" if role == "vehicle" else "beam"
+    assert f"M1: identical to railvbi's {kind}" in p.stdout and "6 of 6 cases passed" in p.stdout

@@ -1,5 +1,5 @@
-"""``railvbi conformance vehicle -- COMMAND ...``: run a vehicle process through the protocol's
-cases (railvbi.distributed.conformance) and print a pass/fail table."""
+"""``railvbi conformance vehicle|bridge -- COMMAND ...``: run a participant process through the
+protocol's cases (railvbi.distributed.conformance) and print a pass/fail table."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def add_parser(sub) -> None:
         "violated rule. In COMMAND, {endpoint}, {run_id}, {slot}, {scenario}, {step_timeout} and "
         "{join_timeout} are replaced (also as RAILVBI_ENDPOINT, ... in its environment).",
     )
-    p.add_argument("role", choices=("vehicle",), help="what the candidate is")
+    p.add_argument("role", choices=("vehicle", "bridge"), help="what the candidate is")
     _options(p)
     p.add_argument(
         "command", nargs=argparse.REMAINDER, help="[OPTIONS] -- COMMAND ARGS... (the candidate)"
@@ -67,6 +67,9 @@ def run(args) -> int:
     )
     from railvbi.scenario.load import load_scenario
 
+    # reference participants of the fault cases may still be in a Zenoh call when the cases are
+    # done: end without the interpreter's shutdown (railvbi.distributed.launch.exit_now)
+    args.exit_now = True
     command = list(args.command)
     if "--" in command:  # options after the role come before the --
         i = command.index("--")
@@ -88,7 +91,7 @@ def run(args) -> int:
         path = str(cand.workdir / "kit.toml")
         Path(path).write_text(KIT_SCENARIO, encoding="utf-8")
     sc = load_scenario(path)
-    outcomes = run_kit(sc, str(Path(path).resolve()), args.slot, cand, cases)
+    outcomes = run_kit(sc, str(Path(path).resolve()), args.slot, cand, cases, args.role)
     print(table(outcomes), flush=True)
     print(f"candidate output: {cand.workdir}/<case>.log")
     return 0 if all(o.passed for o in outcomes) else 1

@@ -1,12 +1,13 @@
-"""The conformance kit: a candidate vehicle process run through scripted cases on loopback.
+"""The conformance kit: a candidate participant process run through scripted cases on loopback.
 
 ``railvbi conformance vehicle [--scenario S.toml] [--slot K] -- COMMAND ARGS...`` starts, in this
 process, the reference interface and the other participants of the scenario (the bridge, the
 other vehicles) over Zenoh on a free 127.0.0.1 port, and runs COMMAND once per case as vehicle
-K. In COMMAND's arguments ``{endpoint}``, ``{run_id}``, ``{slot}``, ``{scenario}``,
-``{step_timeout}`` and ``{join_timeout}`` are replaced by the case's values (also given as the
-environment variables ``RAILVBI_ENDPOINT``, ``RAILVBI_RUN_ID``, ...). The candidate connects
-as a Zenoh peer to the endpoint.
+K; ``railvbi conformance bridge`` the same with the candidate as the bridge (every vehicle
+railvbi's, ``{slot}`` = -1). In COMMAND's arguments ``{endpoint}``, ``{run_id}``, ``{slot}``,
+``{scenario}``, ``{step_timeout}`` and ``{join_timeout}`` are replaced by the case's values
+(also given as the environment variables ``RAILVBI_ENDPOINT``, ``RAILVBI_RUN_ID``, ...). The
+candidate connects as a Zenoh peer to the endpoint.
 
 The cases (docs/protocol.md is the rule book; each rule has a name the table prints):
 
@@ -49,6 +50,7 @@ from railvbi.distributed.interface_node.loop import InterfaceNode
 from railvbi.distributed.messages import (
     PROTOCOL_VERSION,
     SCHEMA_VERSION,
+    BridgeData,
     Control,
     Dropped,
     Join,
@@ -71,7 +73,8 @@ RULES = {
     "J2": f"the Join decodes as railvbi.v1.Join of schema version {SCHEMA_VERSION}",
     "J3": f"Join.protocol_version is {PROTOCOL_VERSION}",
     "J4": "Join.header.run_id is the run's",
-    "J5": "role 'vehicle', requested_slot K, sender = instance_id",
+    "J5": "role and requested_slot agree with the claim (vehicle<K>: K; bridge: -1), "
+    "sender = instance_id",
     "J6": "scenario_sha256 is the scenario's",
     "J7": "a refused participant exits with status 2 within 10 s",
     "S0": "after Start, its data of steps 0 and 1 within the join timeout",
@@ -237,18 +240,20 @@ class _Capture:
         """Nothing to write."""
 
     def data(self, key: str) -> dict[int, bytes]:
-        """The first VehicleData of each step recorded on ``key`` (its bytes)."""
+        """The first data message of each step recorded on ``key`` (its bytes)."""
+        cls = _data_class(key)
         out: dict[int, bytes] = {}
         for k, payload, _ in self.messages:
             if k == key:
-                out.setdefault(VehicleData.from_bytes(payload).step, payload)
+                out.setdefault(cls.from_bytes(payload).step, payload)
         return out
 
     def same_run_data(self, key: str) -> dict[int, bytes]:
         """``data`` with the run id of every message replaced by one of its own (so that two
         runs' data can be compared byte for byte)."""
+        cls = _data_class(key)
         return {
-            s: dataclasses.replace(VehicleData.from_bytes(p), run_id="x").to_bytes()
+            s: dataclasses.replace(cls.from_bytes(p), run_id="x").to_bytes()
             for s, p in self.data(key).items()
         }
 
@@ -260,6 +265,10 @@ class _Capture:
                 if d.key == key:
                     out.append(d)
         return out
+
+
+def _data_class(key: str):
+    return BridgeData if key.endswith("/bridge/data") else VehicleData
 
 
 class _Stop(Exception):
@@ -335,19 +344,33 @@ def _malformed(sol: Solution, run_id: str, n_c: int) -> list[bytes]:
 
 
 class Kit:
-    """The reference side of the cases for vehicle ``slot`` of ``scenario``."""
+    """The reference side of the cases for vehicle ``slot`` of ``scenario`` (``role``
+    "vehicle") or for its bridge (``role`` "bridge", ``slot`` -1)."""
 
-    def __init__(self, scenario: Scenario, scenario_path: str, slot: int, candidate: Candidate):
-        self.sc, self.path, self.slot, self.cand = scenario, scenario_path, slot, candidate
+    def __init__(
+        self,
+        scenario: Scenario,
+        scenario_path: str,
+        slot: int,
+        candidate: Candidate,
+        role: str = "vehicle",
+    ):
+        self.sc, self.path, self.cand, self.role = scenario, scenario_path, candidate, role
         train = scenario.build_train()
         slots = [k for k, v in enumerate(train.vehicles) if v.model.is_constrained]
-        if slot not in slots:
+        if role == "bridge":
+            slot = -1
+            self.kind = scenario.bridge["kind"]
+        elif slot not in slots:
             raise ConformanceError(
                 f"{scenario_path}: vehicle slot {slot} is not a vehicle with DOFs "
                 f"(slots: {', '.join(map(str, slots))})"
             )
+        else:
+            self.kind = train.vehicles[slot].model.kind
+        self.slot = slot
         self.others = [k for k in slots if k != slot]
-        self.model = train.vehicles[slot].model
+        self.claim = "bridge" if role == "bridge" else f"vehicle{slot}"
         self.n_c = train.n_constraints
         self.clean: dict[int, bytes] | None = None  # the candidate's data of the run case
 
@@ -417,8 +440,8 @@ class Kit:
             if join.run_id != run_id:
                 raise _Fail("J4", f"run id {join.run_id!r}, not {run_id!r}")
             if (
-                claim != f"vehicle{self.slot}"
-                or join.role != "vehicle"
+                claim != self.claim
+                or join.role != self.role
                 or join.requested_slot != self.slot
                 or join.sender != join.instance_id
             ):
@@ -457,6 +480,9 @@ class Kit:
         keys = Keys(run_id)
         step_timeout = 60.0 if case == "timeout" else 10.0
         timeouts = Timeouts(join=self.cand.join_timeout, step=step_timeout)
+        # the reference participants give up soon after the candidate should have
+        peer_step = self.cand.step_timeout + 5.0 if case == "timeout" else step_timeout
+        peer_timeouts = Timeouts(join=self.cand.join_timeout, step=peer_step)
         cap = _Capture()
         it = self._session(endpoint, listen=True)
         transport = _ScriptedTransport(it, case, keys, self.n_c) if case != "run" else it
@@ -477,11 +503,14 @@ class Kit:
         proc = None
         try:
             threading.Thread(target=interface, daemon=True).start()
-            peers: list[Participant] = [
-                BridgeNode(self._session(endpoint, False), self.sc, run_id, timeouts=timeouts)
-            ]
+            peers: list[Participant] = []
+            if self.role != "bridge":
+                session = self._session(endpoint, False)
+                peers.append(BridgeNode(session, self.sc, run_id, timeouts=peer_timeouts))
             peers += [
-                VehicleNode(self._session(endpoint, False), self.sc, run_id, k, timeouts, secure=True)
+                VehicleNode(
+                    self._session(endpoint, False), self.sc, run_id, k, peer_timeouts, secure=True
+                )
                 for k in self.others
             ]
             for node in peers:
@@ -490,7 +519,7 @@ class Kit:
                 th.start()
                 threads.append(th)
             proc = self.cand.start(endpoint, run_id, self.slot, self.path, case)
-            key = keys.vehicle_data(self.slot)
+            key = keys.bridge_data if self.role == "bridge" else keys.vehicle_data(self.slot)
             if case in ("run", "malformed"):
                 return self._judge_run(case, proc, done, failure, cap, key)
             return self._judge_fault(case, proc, done, failure, iface, cap, key)
@@ -528,20 +557,25 @@ class Kit:
         return self._compare_model(cap.data(key))
 
     def _compare_model(self, data: dict[int, bytes]) -> Outcome:
-        if self.model.kind == "external":
+        if self.kind == "external":
             return Outcome("run", True, detail="M1 n/a (an external vehicle)")
         from railvbi.distributed.inproc import run_in_memory
 
         ref_cap = _Capture()
         run_in_memory(self.sc, run_id="conf-reference", recorder=ref_cap)
-        ref = ref_cap.data(Keys("conf-reference").vehicle_data(self.slot))
+        k = Keys("conf-reference")
+        ref = ref_cap.data(k.bridge_data if self.role == "bridge" else k.vehicle_data(self.slot))
         if sorted(ref) != sorted(data):
             raise _Fail("M1", f"steps {sorted(data)[:3]}…, railvbi's {sorted(ref)[:3]}…")
         worst, where = 0.0, ""
         identical = True
-        fields = ("d", "flexibility", "u", "a", "lam")
-        mine = {s: VehicleData.from_bytes(p) for s, p in data.items()}
-        theirs = {s: VehicleData.from_bytes(p) for s, p in ref.items()}
+        cls: type[BridgeData] | type[VehicleData] = VehicleData
+        fields: tuple[str, ...] = ("d", "flexibility", "u", "a", "lam")
+        if self.role == "bridge":
+            cls = BridgeData
+            fields = ("d", "flexibility_contacts", "flexibility_upper", "uz", "az", "uy", "ay")
+        mine = {s: cls.from_bytes(p) for s, p in data.items()}
+        theirs = {s: cls.from_bytes(p) for s, p in ref.items()}
         for name in fields:
             for s in ref:
                 a, b = getattr(mine[s], name), getattr(theirs[s], name)
@@ -555,14 +589,15 @@ class Kit:
                 if a.tobytes() != b.tobytes():
                     identical = False
                     rel = float(np.abs(a - b).max(initial=0.0)) / (scale or 1.0)
+                    rel = rel if a.dtype.kind == "f" else max(rel, 1.0)  # indices: exact
                     if rel > worst:
                         worst, where = rel, f"{name} at step {s}"
         if worst > 1e-12:
-            raise _Fail("M1", f"{worst:.2e} relative ({where}) against railvbi's {self.model.kind}")
+            raise _Fail("M1", f"{worst:.2e} relative ({where}) against railvbi's {self.kind}")
         detail = (
-            f"M1: identical to railvbi's {self.model.kind}"
+            f"M1: identical to railvbi's {self.kind}"
             if identical
-            else f"M1: {worst:.1e} relative to railvbi's {self.model.kind}"
+            else f"M1: {worst:.1e} relative to railvbi's {self.kind}"
         )
         return Outcome("run", True, detail=detail)
 
@@ -619,9 +654,16 @@ def _quietly(node) -> None:
         pass
 
 
-def run_kit(scenario: Scenario, scenario_path: str, slot: int, candidate: Candidate, cases=CASES):
+def run_kit(
+    scenario: Scenario,
+    scenario_path: str,
+    slot: int,
+    candidate: Candidate,
+    cases=CASES,
+    role: str = "vehicle",
+):
     """Every case in order; a list of :class:`Outcome`."""
-    kit = Kit(scenario, scenario_path, slot, candidate)
+    kit = Kit(scenario, scenario_path, slot, candidate, role)
     return [kit.run_case(c) for c in cases]
 
 
