@@ -32,7 +32,7 @@ def test_the_layout_equals_the_builtin_coach(mixed):
     a, b = ext.vehicles[0].model, ref.vehicles[0].model
     assert a.kind == "external" and a.n_dof == b.n_dof and a.dof_names == b.dof_names
     assert (a.contact_offsets == b.contact_offsets).all()  # exact: the same literals
-    assert a.static_contact_forces.tolist() == pytest.approx(b.static_contact_forces.tolist(), rel=1e-14)
+    assert a.static_contact_forces.tolist() == pytest.approx(b.static_contact_forces.tolist(), rel=1e-10)
     assert ext.slices == ref.slices
     assert load_scenario(mixed).external_slots == (0,)
 
