@@ -394,11 +394,9 @@ class Participant:
                 continue
             if ev.tag != "reply":
                 continue
+            self._refuse_schema(ev)  # before decoding: not a drop, the reason of the refusal
             reply = self._receive(JoinReply, ev)
-            if reply is None:
-                self._refuse_schema(ev)
-                continue
-            if reply.instance_id != self.instance_id:
+            if reply is None or reply.instance_id != self.instance_id:
                 continue
             if not reply.accepted:
                 raise Refused(

@@ -166,8 +166,8 @@ class Inbox(NodeBase):
         try:
             self._check(msg, name, step)
         except Drop as d:
-            if d.kind == "wrong_length" and name in self.external:
-                self._drop_data(name, ev, d)
+            if d.kind == "wrong_length" and name in self.external:  # open or secure run alike
+                self.drops(ev.key, d.kind, str(d), len(ev.payload))
                 raise self._abort(self._misfit(name, d), name) from None
             return self._drop_data(name, ev, d)
         self._record(ev.key, ev.payload, msg.step)
