@@ -62,6 +62,12 @@ def kit(*options, patch: str = ""):
     return railvbi("conformance", "vehicle", *options, "--", *command(patch), timeout=600)
 
 
+@pytest.fixture(autouse=True)
+def _logs_in_tmp(tmp_path, monkeypatch):
+    """The kit's default log folder (a new temporary one) under this test's tmp_path."""
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+
+
 def lines(stdout: str) -> dict[str, str]:
     return {line.split()[0]: line for line in stdout.splitlines() if line.split()}
 

@@ -34,6 +34,11 @@ def _options(p) -> None:
     )
     p.add_argument("--slot", type=int, default=0, help="the candidate's vehicle slot (default 0)")
     p.add_argument(
+        "--logs",
+        metavar="DIR",
+        help="folder for the candidate's output per case (default: a new temporary one)",
+    )
+    p.add_argument(
         "--cases",
         default=None,
         help="comma-separated subset of join,run,malformed,abort,timeout,lost (default all)",
@@ -85,7 +90,14 @@ def run(args) -> int:
         raise ConformanceError(
             f"--cases: {', '.join(unknown) or 'none'}: the cases are {', '.join(CASES)}"
         )
-    cand = Candidate(command, step_timeout=args.step_timeout, join_timeout=args.join_timeout)
+    logs: dict[str, Path] = {}
+    if args.logs:
+        logs["workdir"] = Path(args.logs)
+        try:
+            logs["workdir"].mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConformanceError(f"--logs {args.logs}: {exc}") from None
+    cand = Candidate(command, args.step_timeout, args.join_timeout, **logs)
     path = args.scenario
     if path is None:
         path = str(cand.workdir / "kit.toml")

@@ -165,6 +165,7 @@ class Candidate:
     step_timeout: float = 3.0
     join_timeout: float = 30.0
     workdir: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="railvbi-conf-")))
+    """Where the candidate's output of each case goes (``<case>.log``)."""
 
     def start(self, endpoint: str, run_id: str, slot: int, scenario: str, case: str):
         values = {
