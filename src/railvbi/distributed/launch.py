@@ -491,7 +491,11 @@ def run_embedded(
             ),
         )
     )
-    vehicles = [n for n in ids if n.startswith("vehicle")] or [None] * participant_count(sc)
+    # railvbi starts the others and waits for the external ones (their slots go to them only)
+    external = [f"vehicle{k}" for k in sc.external_slots]
+    vehicles = [n for n in ids if n.startswith("vehicle") and n not in external] or [
+        None
+    ] * participant_count(sc)
     for i, name in enumerate(vehicles):
         cmds.append(
             (
@@ -516,6 +520,14 @@ def run_embedded(
         for name, cmd in cmds:
             procs.append(
                 (name, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent))
+            )
+        for name in external:  # the others are on their way: say where this one connects
+            where = f", its identity {ids[name]}" if name in ids else ""
+            print(
+                f"railvbi: waiting up to {join_timeout:g} s for the external {name}: start it with "
+                f"run id {run_id}, slot {name[len('vehicle') :]}, connecting to {endpoint}{where}",
+                file=sys.stderr,
+                flush=True,
             )
         return supervise(procs, grace=step_timeout + 5.0, helpers=helpers)
     except KeyboardInterrupt:

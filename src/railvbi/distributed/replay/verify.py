@@ -19,10 +19,12 @@ message type, first differing field) and nothing after it is compared.
   starts first, and a participant repeats its ``Join`` until answered (timing again). So they
   are compared by content, per participant name (the ``participant`` field of the ``JoinReply``
   that answered the instance): every recorded ``Join`` must equal the regenerated ``Join`` of the
-  same participant in every field except ``instance_id`` and ``sender`` (``sender`` is the
-  instance id): run id, step, sim time, schema version, role, scenario hash, requested slot,
-  software version. Every recorded ``JoinReply`` must equal the regenerated one in every field
-  except ``instance_id``: run id, step, sender, sim time, schema version, accepted, reason, slot,
+  same participant in every field except ``instance_id``, ``sender`` (``sender`` is the
+  instance id) and ``software_version`` (which program the participant is: a foreign one, or
+  another railvbi release, gives the same messages; named in the notes when it differs): run id,
+  step, sim time, schema version, role, scenario hash, requested slot, protocol version. Every
+  recorded ``JoinReply`` must equal the regenerated one in every field except ``instance_id``:
+  run id, step, sender, sim time, schema version, accepted, reason, slot,
   participant. The number of repeats is not compared. Joins that were refused (a process that
   did not belong to the run) and joins whose reply is not in the log cannot be regenerated;
   they are skipped and counted in the notes.
@@ -60,9 +62,11 @@ from railvbi.distributed.messages import (
     Dropped,
     Join,
     JoinReply,
+    Keys,
     Message,
     MessageError,
     Start,
+    VehicleData,
     decode,
     schema_name_for_key,
 )
@@ -197,19 +201,38 @@ def _conversations(items) -> tuple[dict[str, tuple[Join, JoinReply]], dict[str, 
     return conv, replies
 
 
+def _external_messages(log: RunLog, scenario, run_id: str) -> dict[int, dict[int, bytes]] | None:
+    """Per external vehicle slot of ``scenario``, its recorded ``VehicleData`` payloads by step
+    (the first of each step), which the re-run plays back; None without external vehicles."""
+    if not scenario.external_slots:
+        return None
+    keys = Keys(run_id)
+    topics = {keys.vehicle_data(k): k for k in scenario.external_slots}
+    out: dict[int, dict[int, bytes]] = {k: {} for k in scenario.external_slots}
+    for m in log.messages:
+        k = topics.get(m.topic)
+        if k is not None:
+            try:
+                step = VehicleData.from_bytes(m.payload).step
+            except MessageError:
+                continue
+            out[k].setdefault(step, m.payload)
+    return out
+
+
 def _requested_slots(scenario, conversations) -> list[int]:
     """The slot each vehicle process of the re-run asks for: that of the recorded run where a
     vehicle asked for the slot it got (a secure run: every vehicle names its slot), else -1."""
     train = scenario.build_train()
     slots = []
     for k, v in enumerate(train.vehicles):
-        if v.model.is_constrained:
+        if v.model.is_constrained and k not in scenario.external_slots:
             pair = conversations.get(f"vehicle{k}")
             slots.append(k if pair is not None and pair[0].requested_slot == k else -1)
     return slots
 
 
-_JOIN_SKIP = ("instance_id", "sender")
+_JOIN_SKIP = ("instance_id", "sender", "software_version")
 _REPLY_SKIP = ("instance_id",)
 
 
@@ -245,9 +268,12 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
     sc = rebuild_scenario(log)
     run_id = log.metadata["run_id"]
     cap = CaptureRecorder()
-    kwargs = {} if timeouts is None else {"timeouts": timeouts}
+    kwargs: dict[str, Any] = {} if timeouts is None else {"timeouts": timeouts}
     rec_conv, rec_replies = _conversations((m.schema_name, m.topic, m.payload) for m in log.messages)
     rerun_failed = ""
+    recorded = _external_messages(log, sc, run_id)
+    if recorded is not None:
+        kwargs["recorded"] = recorded
     try:
         run_in_memory(
             sc, run_id=run_id, recorder=cap, requested_slots=_requested_slots(sc, rec_conv), **kwargs
@@ -326,6 +352,7 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
             return None
 
     skipped_dropped = 0
+    software: dict[str, str] = {}  # participant -> the software of its Join, where not ours
     for i, m in enumerate(log.messages):
         mtype = m.schema_name.rpartition(".")[2] or "?"
         if m.schema_name == Dropped.SCHEMA_NAME:
@@ -359,6 +386,8 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
             d = first_difference(msg, other, skip)
             if d is not None:
                 return diverge(i, m.topic, msg.step, mtype, *d)
+            if isinstance(msg, Join) and msg.software_version != cast(Join, other).software_version:
+                software[reply.participant] = msg.software_version
             n_ok += 1
             continue
         if end["kind"] == "abort" and not complete and m.schema_name == Control.SCHEMA_NAME:
@@ -444,6 +473,13 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
         notes.append(f"{skipped_refused} Join/JoinReply messages of refused processes not compared")
     if skipped_unanswered:
         notes.append(f"{skipped_unanswered} Join messages without a recorded reply not compared")
+    for k in sc.external_slots:
+        notes.append(
+            f"vehicle{k} is external: its recorded messages were played back into the re-run "
+            "(what the others sent in answer to them was compared)"
+        )
+    for name, version in sorted(software.items()):
+        notes.append(f"{name} ran {version!r}, not railvbi {__version__}")
     if log.metadata.get("railvbi_version") and log.metadata["railvbi_version"] != __version__:
         notes.append(
             f"note: recorded with railvbi {log.metadata['railvbi_version']}, re-run with {__version__}"
