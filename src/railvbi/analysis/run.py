@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from railvbi.analysis.checkpoint import Options as CheckpointOptions
 from railvbi.analysis.history import (
     HistoryRecorder,
     add_contact_columns,
@@ -65,6 +66,7 @@ def run_scenario(
     solver: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     guard: bool = True,
+    checkpoints: CheckpointOptions | None = None,
 ) -> RunResult:
     """Run ``sc`` in one process with ``solver`` (default: the scenario's ``run.solver``).
 
@@ -75,6 +77,11 @@ def run_scenario(
     every row is checked by a :class:`~railvbi.analysis.state_guard.StateGuard`, so a result is always
     finite.
     ``guard=False`` runs unchecked (to study an instability, say).
+
+    ``checkpoints`` (:class:`railvbi.analysis.checkpoint.Options`): write checkpoints into its
+    folder by ``run.checkpoint_every`` / ``run.checkpoint_seconds``, or resume from the last one
+    there; the histories and the summary (timings aside) are those of an uninterrupted run, bit
+    for bit.
     """
     from railvbi.analysis.state_guard import StateDiverged, StateGuard, numerics
 
@@ -103,19 +110,28 @@ def run_scenario(
         data = allocate_history(n_steps + 1, len(cols))
         history = HistoryRecorder(sim, data)
         history.record(0)
+        first = 1
+        if checkpoints is not None:
+            first = checkpoints.start(sc, solver, n_steps, sim, obj, data)
+    writer = checkpoints.writer if checkpoints is not None else None
     state_guard = StateGuard(sc, cols, static) if guard else None
     if state_guard is not None:
         state_guard.check(0, data[0])
     setup_s = time.perf_counter() - t_setup
     t0 = time.perf_counter()
-    checked = 1  # rows 0 .. checked-1 have passed the state guard
+    checked = first  # rows 0 .. checked-1 have passed the state guard
     with fp(step_error):
-        for step in range(1, n_steps + 1):
+        for step in range(first, n_steps + 1):
             stepper(step)
             history.record(step)
-            if state_guard is not None and (step - checked + 1 >= StateGuard.BLOCK or step == n_steps):
+            save = writer is not None and writer.due(step)
+            if state_guard is not None and (
+                save or step - checked + 1 >= StateGuard.BLOCK or step == n_steps
+            ):
                 state_guard.check_rows(checked, data[checked : step + 1])
                 checked = step + 1
+            if save and checkpoints is not None and writer is not None:
+                writer.save(step, checkpoints.parts(sim, obj), data)
             if progress is not None:
                 progress(step, n_steps)
         wall = time.perf_counter() - t0

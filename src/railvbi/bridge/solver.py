@@ -205,6 +205,29 @@ class BridgeSolver:
         self.s = np.zeros(3 * self.model.n_dof)
         self._F_prev = self.load_vector(0)
 
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        """The bridge's state at a step boundary, as arrays (a checkpoint's part): the stacked
+        state s and the moving forces' load of the last step (``F_prev``, when the train has
+        any). The tables and caches (contact rows, F^B, gathered G) are rebuilt from the step
+        number to the same bits, so restoring this continues the run bit for bit."""
+        out = {"s": self.s.copy()}
+        if self._F_prev is not None:
+            out["F_prev"] = self._F_prev.copy()
+        return out
+
+    def restore_state(self, state: dict[str, np.ndarray]) -> None:
+        """Set the bridge to a state of :meth:`checkpoint_state` (ValueError: wrong shape or
+        parts)."""
+        s = np.asarray(state["s"], dtype=float)
+        if s.shape != self.s.shape:
+            raise ValueError(f"bridge state of shape {s.shape}, expected {self.s.shape}")
+        if ("F_prev" in state) != (self._F_prev is not None):
+            raise ValueError("bridge state: the moving-force load does not match this train")
+        self.s = s.copy()
+        if self._F_prev is not None:
+            self._F_prev = np.asarray(state["F_prev"], dtype=float).copy()
+        self._F_next, self._pending = None, None
+
     @property
     def state(self) -> State:
         """Displacement, velocity and acceleration [m, rad, per s, per s^2] (views of ``s``)."""

@@ -33,6 +33,12 @@ def add_parser(sub) -> None:
     )
     add_check_arguments(r)
     r.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last complete checkpoint (run.checkpoint_every, "
+        "run.checkpoint_seconds); --force: also one of another version or numerical environment",
+    )
+    r.add_argument(
         "--transport",
         choices=("inproc", "zenoh"),
         default="inproc",
@@ -81,6 +87,11 @@ def run(args) -> int:
 
         interaction.check_applicable(sc)
         interaction.require_compiled()
+    if args.resume and (args.transport != "inproc" or args.engine != "step"):
+        raise InputError(
+            "--resume continues an in-process run of the step engine "
+            f"(got --transport {args.transport}, --engine {args.engine})"
+        )
     if args.transport == "zenoh":  # the launcher runs the same checks, before it starts anything
         from railvbi.distributed.launch import run_embedded
 
@@ -112,12 +123,25 @@ def run(args) -> int:
         verb = "applies" if len(given) == 1 else "apply"
         raise InputError(f"{', '.join(given)} {verb} only with --transport zenoh")
     check_output_dir(args.out)
+    if args.resume:  # before the checks and the models: a folder with nothing to resume is named now
+        from railvbi.analysis.checkpoint import last_checkpoint_folder
+
+        last_checkpoint_folder(args.out)
     preflight(sc, force=args.force, strict=args.strict, warn=print_warning, out_dir=args.out)
     if args.engine == "fast":
         result = fast_run.run(sc)
-    else:
-        result = run_scenario(sc, solver, Progress(f"{Path(args.scenario).name} ({solver})"))
+        write_results(args.out, result, scenario=sc)
+        _finished(args.out, result.summary)
+        return 0
+    from railvbi.analysis.checkpoint import Options
+
+    cps = Options(Path(args.out), resume=args.resume, force=args.force)
+    progress = Progress(f"{Path(args.scenario).name} ({solver})")
+    result = run_scenario(sc, solver, progress, checkpoints=cps)
     write_results(args.out, result, scenario=sc)
+    cps.finish()
+    if cps.resumed_from is not None:
+        sys.stderr.write(f"railvbi: resumed from the checkpoint of step {cps.resumed_from}\n")
     _finished(args.out, result.summary)
     return 0
 

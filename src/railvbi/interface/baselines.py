@@ -65,6 +65,14 @@ class CoupledSolver:
             )
         self.n_factorizations = 0
 
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        """What this solver counts (its part of a checkpoint): the factorizations so far."""
+        return {"n_factorizations": np.array([self.n_factorizations])}
+
+    def restore_state(self, state: dict[str, np.ndarray]) -> None:
+        """Continue the counts of :meth:`checkpoint_state`."""
+        self.n_factorizations = int(state["n_factorizations"][0])
+
     def step(self, step: int) -> int:
         """Assemble, factorize and solve the global system for ``step``."""
         sim = self.sim
@@ -138,6 +146,14 @@ class IterativeSolver:
         self._FV_cho = sla.cho_factor(sim.FV) if sim.n_c and sim.symmetric else None
         self._FV_lu = sla.lu_factor(sim.FV) if sim.n_c and not sim.symmetric else None
         self.iterations: list[int] = []
+
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        """What this solver keeps (its part of a checkpoint): the iterations of every step so far."""
+        return {"iterations": np.array(self.iterations, dtype=np.int64)}
+
+    def restore_state(self, state: dict[str, np.ndarray]) -> None:
+        """Continue from :meth:`checkpoint_state`."""
+        self.iterations = [int(i) for i in state["iterations"]]
 
     def step(self, step: int) -> int:
         """Iterate one step to convergence; returns the number of iterations."""
@@ -213,6 +229,23 @@ class CompliantCoupledSolver:
         self.n_factorizations = 0
         self.iterations: list[int] = []
         self._x_prev: np.ndarray | None = None
+
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        """What this solver keeps (its part of a checkpoint): the counts so far and the previous
+        step's increment (the start of the next Newton iteration)."""
+        out = {
+            "n_factorizations": np.array([self.n_factorizations]),
+            "iterations": np.array(self.iterations, dtype=np.int64),
+        }
+        if self._x_prev is not None:
+            out["x_prev"] = self._x_prev.copy()
+        return out
+
+    def restore_state(self, state: dict[str, np.ndarray]) -> None:
+        """Continue from :meth:`checkpoint_state`."""
+        self.n_factorizations = int(state["n_factorizations"][0])
+        self.iterations = [int(i) for i in state["iterations"]]
+        self._x_prev = np.array(state["x_prev"], dtype=float) if "x_prev" in state else None
 
     def step(self, step: int) -> int:
         """Assemble and solve the global system of ``step`` (Newton for ``hertz``)."""

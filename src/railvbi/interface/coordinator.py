@@ -121,6 +121,44 @@ class Simulation:
             self.delta = self.law.offset.copy()
         return lam
 
+    def part_names(self) -> list[str]:
+        """The participants whose state a checkpoint holds: ``vehicle<k>`` for every vehicle with
+        DOFs (train order), ``bridge`` and ``interface`` (the names of the distributed run)."""
+        return [f"vehicle{k}" for k, v in enumerate(self.vehicles) if v is not None] + [
+            "bridge",
+            "interface",
+        ]
+
+    def checkpoint_state(self) -> dict[str, dict[str, np.ndarray]]:
+        """The state of every participant at a step boundary (after ``step_llm`` or a baseline's
+        step), by :meth:`part_names`; copies, so the run may go on. The interface's part is the
+        contact forces lam (the Newton start of the next step, and with them the active set of
+        the Hertz law: a lifted contact carries exactly 0) and the compressions delta; the
+        contact law itself keeps no history (``ContactLaw`` is frozen)."""
+        parts: dict[str, dict[str, np.ndarray]] = {}
+        for k, v in enumerate(self.vehicles):
+            if v is not None:
+                parts[f"vehicle{k}"] = v.group.checkpoint_state(v.index)
+        parts["bridge"] = self.bridge.checkpoint_state()
+        parts["interface"] = {"lam": self.lam.copy(), "delta": self.delta.copy()}
+        return parts
+
+    def restore_state(self, parts: dict[str, dict[str, np.ndarray]]) -> None:
+        """Set every participant to a state of :meth:`checkpoint_state` (after ``initialize``).
+        KeyError names a missing part, ValueError a part of the wrong shape."""
+        for name in self.part_names():
+            if name not in parts:
+                raise KeyError(name)
+        for k, v in enumerate(self.vehicles):
+            if v is not None:
+                v.group.restore_state(v.index, parts[f"vehicle{k}"])
+        self.bridge.restore_state(parts["bridge"])
+        lam = np.asarray(parts["interface"]["lam"], dtype=float)
+        delta = np.asarray(parts["interface"]["delta"], dtype=float)
+        if lam.shape != self.lam.shape or delta.shape != self.delta.shape:
+            raise ValueError(f"interface state of {lam.size} contacts, expected {self.n_c}")
+        self.lam, self.delta = lam.copy(), delta.copy()
+
     def gather_vehicles(self, step: int) -> np.ndarray:
         """Free interface displacements d^V of every vehicle (global order) [m]."""
         dV = np.zeros(self.n_c)

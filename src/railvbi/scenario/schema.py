@@ -154,6 +154,10 @@ RUN = {
     "rho_inf": Field("float", 0.8, ge=0.0, le=1.0),
     "tolerance": Field("float", 1e-8, gt=0.0, lt=1.0),
     "max_iterations": Field("int", 200, ge=1),
+    # checkpoints (docs/guide/checkpoints.md): every n steps (0: not by steps) and/or every s
+    # seconds of wall time (0: not by time); the default writes none in a run under a minute
+    "checkpoint_every": Field("int", 0, ge=0),
+    "checkpoint_seconds": Field("float", 60.0, ge=0.0),
 }
 
 

@@ -148,6 +148,19 @@ class VehicleGroup:
             lam[i] = x[n:]
         return lam
 
+    def checkpoint_state(self, i: int) -> dict[str, np.ndarray]:
+        """The state of vehicle ``i`` at a step boundary, as arrays (a checkpoint's part): its row
+        of S. Everything else is built from the model (the free response of a step is made by
+        ``predict`` from S), so restoring it continues the run bit for bit."""
+        return {"S": self.S[i].copy()}
+
+    def restore_state(self, i: int, state: dict[str, np.ndarray]) -> None:
+        """Set vehicle ``i`` to a state of :meth:`checkpoint_state` (ValueError: wrong shape)."""
+        S = np.asarray(state["S"], dtype=float)
+        if S.shape != self.S[i].shape:
+            raise ValueError(f"vehicle state of shape {S.shape}, expected {self.S[i].shape}")
+        self.S[i] = S
+
     @property
     def u(self) -> np.ndarray:
         """Total displacements u_s + du of every vehicle (N, n_dof) [m, rad]."""
