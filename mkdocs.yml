@@ -73,6 +73,7 @@ nav:
       - 3D: guide/3d.md
       - Bring your own bridge: guide/bridges.md
       - Checks: guide/checks.md
+      - Checkpoints and resume: guide/checkpoints.md
       - Distributed runs: guide/distributed.md
       - Containers: guide/containers.md
       - Security: guide/security.md
