@@ -313,3 +313,43 @@ def test_a_diverging_analysis_in_a_worker_fails_the_sweep_with_its_message(tmp_p
     assert time.perf_counter() - t0 < 120
     err = capsys.readouterr().err
     assert "blew up" in err and "newmark" in err and "Traceback" not in err
+
+
+class _Stop(Exception):
+    """An interruption inside an analysis (a kill, as far as the sweep's folder can tell)."""
+
+
+def test_long_analysis_of_a_sweep_resumes_from_its_own_checkpoint(scenario, tmp_path, monkeypatch):
+    """An interaction analysis (HSLM-A9 as sprung masses, about 2200 steps) interrupted at step
+    130 with a checkpoint every 50 steps: the resumed sweep continues it from step 100 (its log
+    record says so), writes envelopes.csv byte-identical to an uninterrupted sweep, and leaves no
+    checkpoint behind."""
+    from railvbi.analysis import checkpoint
+    from railvbi.analysis import run as run_module
+
+    over = ("run.integrator=generalized-alpha", "run.checkpoint_every=50")
+    args = dict(overrides=over, model="interaction", report=False)
+    ref = tmp_path / "ref"
+    run_sweep(scenario, ref, ["HSLM-A9"], (160.0,), **args)
+    real = run_module.run_scenario
+
+    def interrupted(sc, solver=None, progress=None, guard=True, checkpoints=None):
+        def stop(step, n):
+            if step == 130:
+                raise _Stop
+
+        return real(sc, solver, stop, guard, checkpoints)
+
+    out = tmp_path / "out"
+    monkeypatch.setattr(run_module, "run_scenario", interrupted)
+    with pytest.raises(_Stop):
+        run_sweep(scenario, out, ["HSLM-A9"], (160.0,), **args)
+    monkeypatch.undo()
+    folder = out / "checkpoints" / "HSLM-A9@160kmh"
+    assert [s for s, _ in checkpoint.step_folders(folder)] == [100]
+    res = run_sweep(scenario, out, ["HSLM-A9"], (160.0,), **args)
+    assert res.ran == 1
+    (rec,) = [json.loads(line) for line in (out / "analyses.jsonl").read_text().splitlines()]
+    assert rec["resumed_from_step"] == 100
+    assert (out / "envelopes.csv").read_bytes() == (ref / "envelopes.csv").read_bytes()
+    assert not (out / "checkpoints").exists()

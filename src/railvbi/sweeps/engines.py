@@ -31,12 +31,12 @@ class Response:
     result: Any = None
 
 
-def step_engine(sc: Scenario) -> Response:
+def step_engine(sc: Scenario, checkpoints=None) -> Response:
     """The step-by-step reference: :func:`railvbi.analysis.run.run_scenario` with the scenario's
-    solver."""
+    solver (``checkpoints``: its :class:`railvbi.analysis.checkpoint.Options`)."""
     from railvbi.analysis.run import run_scenario
 
-    return _response(sc, run_scenario(sc))
+    return _response(sc, run_scenario(sc, checkpoints=checkpoints))
 
 
 def _response(sc: Scenario, res) -> Response:
@@ -156,4 +156,4 @@ def fast_engine(sc: Scenario) -> Response:
     return Response(r.t, r.u, r.a)
 
 
-ENGINES: dict[str, Callable[[Scenario], Response]] = {"step": step_engine, "fast": fast_engine}
+ENGINES: dict[str, Callable[..., Response]] = {"step": step_engine, "fast": fast_engine}

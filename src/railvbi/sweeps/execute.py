@@ -3,6 +3,7 @@ the resume log, and the table at the end."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -40,14 +41,44 @@ def run_analysis(ctx: Context, analysis: Analysis) -> dict:
     """Run one analysis with the context's engine; returns {"key", "row", "wall_s"}."""
     t0 = time.perf_counter()
     sc = analysis_scenario(ctx, analysis)
-    response = ENGINES[ctx.engine](sc)
+    label = f"{analysis.train}@{speed_label(analysis.speed_kmh)}kmh"
+    resumed = None
+    if ctx.checkpoints is not None and ctx.engine == "step":
+        response, resumed, cps = _checkpointed(sc, Path(ctx.checkpoints) / label)
+    else:
+        response, cps = ENGINES[ctx.engine](sc), None
     row = envelope(ctx, analysis, sc, response)
     if ctx.histories is not None and response.result is not None:
         from railvbi.analysis.results import write_results
 
-        folder = Path(ctx.histories) / f"{analysis.train}@{speed_label(analysis.speed_kmh)}kmh"
-        write_results(folder, response.result)
-    return {"key": analysis.key, "row": row, "wall_s": time.perf_counter() - t0}
+        write_results(Path(ctx.histories) / label, response.result)
+    if cps is not None:  # the analysis is done (the parent logs it): its checkpoints go
+        cps.finish()
+        with contextlib.suppress(OSError):
+            cps.out_dir.rmdir()
+            cps.out_dir.parent.rmdir()  # (when no other analysis has checkpoints)
+    rec = {"key": analysis.key, "row": row, "wall_s": time.perf_counter() - t0}
+    if resumed is not None:
+        rec["resumed_from_step"] = resumed
+    return rec
+
+
+def _checkpointed(sc: Scenario, folder: Path):
+    """The step engine on ``sc`` with checkpoints in ``folder`` (the scenario's policy), resumed
+    from the last one there if there is one. A checkpoint that cannot be resumed (another version,
+    a damaged file) is not an error here: the analysis is computed from step 0 and replaces it.
+    Returns (response, the step resumed from or None, the checkpoint options)."""
+    from railvbi.analysis.checkpoint import CheckpointError, Options, step_folders
+    from railvbi.sweeps.engines import step_engine
+
+    if step_folders(folder):
+        cps = Options(folder, resume=True)
+        try:
+            return step_engine(sc, checkpoints=cps), cps.resumed_from, cps
+        except CheckpointError:
+            pass
+    cps = Options(folder)
+    return step_engine(sc, checkpoints=cps), None, cps
 
 
 @dataclass
@@ -310,6 +341,8 @@ def run_sweep(
         static,
         engine,
         str(out / "histories") if histories else None,
+        # the step engine's checkpoints of long analyses (not on a remote cluster's disks)
+        str(out / "checkpoints") if dask in (None, "local") else None,
     )
     walls: list[float] = []
     n_total = len(analyses)

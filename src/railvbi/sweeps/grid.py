@@ -75,7 +75,8 @@ class Context:
     the preset's default); frequencies: the bridge's lowest vertical frequencies [Hz]; cutoff: the
     EN filter cut-off [Hz]; limit: deck acceleration limit [m/s^2]; static: per train, the static
     companion uz_stat per monitor [m]; engine: engine name; histories: folder for per-analysis
-    histories, or None."""
+    histories, or None; checkpoints: folder of the step engine's per-analysis checkpoints
+    (docs/guide/checkpoints.md), or None."""
 
     raw: dict
     file: str
@@ -87,6 +88,7 @@ class Context:
     static: dict
     engine: str = "step"
     histories: str | None = None
+    checkpoints: str | None = None
 
 
 def analysis_scenario(ctx: Context, analysis: Analysis) -> Scenario:
