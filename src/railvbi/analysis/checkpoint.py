@@ -22,11 +22,14 @@ uninterrupted one).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
 import os
 import shutil
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -354,18 +357,23 @@ def _load(folder: Path, mpath: Path, manifest: dict, ident: dict, part_names, fo
 class Options:
     """Checkpoints of one in-process run (``run_scenario(checkpoints=...)``): written into
     ``out_dir`` by the scenario's policy (``policy`` overrides it); ``resume`` continues from the
-    last complete one there (``force``: also one of another version or environment). After the
-    run, ``resumed_from`` is the step it continued from (None: from the start), ``writer`` the
-    :class:`Writer` (its ``written`` and ``seconds``); :meth:`finish` removes the checkpoints once
-    the results are written."""
+    last complete one there (``force``: also one of another version or environment).
+    ``on_interrupt`` (the command line; main thread only): SIGINT and SIGTERM during the time loop
+    let the step under way end, write its checkpoint, then raise KeyboardInterrupt, so that an
+    interrupted run loses nothing (:meth:`signals`). After the run, ``resumed_from`` is the
+    step it continued from (None: from the start), ``writer`` the :class:`Writer` (its
+    ``written`` and ``seconds``); :meth:`finish` removes the checkpoints once the results are
+    written."""
 
     out_dir: Path
     resume: bool = False
     force: bool = False
     policy: Policy | None = None
     durable: bool = True
+    on_interrupt: bool = False
     resumed_from: int | None = None
     writer: Writer | None = None
+    interrupted: int = 0  # the signal that came during the time loop (``on_interrupt``), or 0
 
     def start(self, sc, solver: str, n_steps: int, sim, obj, data: np.ndarray) -> int:
         """Make the writer; when resuming, restore ``sim``, the solver object ``obj`` and the history
@@ -391,6 +399,34 @@ class Options:
         self.writer.last_step, self.writer.segments, self.writer.fresh = cp.step, cp.segments, False
         self.resumed_from = cp.step
         return cp.step + 1
+
+    @contextlib.contextmanager
+    def signals(self):
+        """While the time loop runs (``on_interrupt``): SIGINT and SIGTERM only set
+        ``interrupted``; the loop checks it after each step (:meth:`take_interrupt`)."""
+        if not self.on_interrupt or threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def note(signum, frame):
+            self.interrupted = signum
+
+        previous = {sig: signal.signal(sig, note) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+    def take_interrupt(self, step: int, sim, obj, data: np.ndarray) -> None:
+        """After ``step``: if a signal came, write the checkpoint of ``step`` (unless it is the
+        last step) and raise KeyboardInterrupt."""
+        if not self.interrupted:
+            return
+        w = self.writer
+        if w is not None and step < w.ident["steps"] and w.last_step != step:
+            w.save(step, self.parts(sim, obj), data)
+        raise KeyboardInterrupt
 
     def parts(self, sim, obj) -> dict[str, dict[str, np.ndarray]]:
         """The state of every participant now (``sim``, and the solver object ``obj``)."""

@@ -120,7 +120,8 @@ def run_scenario(
     setup_s = time.perf_counter() - t_setup
     t0 = time.perf_counter()
     checked = first  # rows 0 .. checked-1 have passed the state guard
-    with fp(step_error):
+    trap = checkpoints.signals() if checkpoints is not None else contextlib.nullcontext()
+    with fp(step_error), trap:
         for step in range(first, n_steps + 1):
             stepper(step)
             history.record(step)
@@ -132,6 +133,11 @@ def run_scenario(
                 checked = step + 1
             if save and checkpoints is not None and writer is not None:
                 writer.save(step, checkpoints.parts(sim, obj), data)
+            if checkpoints is not None and checkpoints.interrupted:
+                if state_guard is not None and checked <= step:  # a checkpoint holds checked rows
+                    state_guard.check_rows(checked, data[checked : step + 1])
+                    checked = step + 1
+                checkpoints.take_interrupt(step, sim, obj, data)
             if progress is not None:
                 progress(step, n_steps)
         wall = time.perf_counter() - t0

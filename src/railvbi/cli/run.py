@@ -135,9 +135,17 @@ def run(args) -> int:
         return 0
     from railvbi.analysis.checkpoint import Options
 
-    cps = Options(Path(args.out), resume=args.resume, force=args.force)
+    cps = Options(Path(args.out), resume=args.resume, force=args.force, on_interrupt=True)
     progress = Progress(f"{Path(args.scenario).name} ({solver})")
-    result = run_scenario(sc, solver, progress, checkpoints=cps)
+    try:
+        result = run_scenario(sc, solver, progress, checkpoints=cps)
+    except KeyboardInterrupt:
+        if cps.writer is not None and cps.writer.last_step:
+            sys.stderr.write(
+                f"railvbi: checkpoint of step {cps.writer.last_step} in {cps.writer.root}; "
+                "--resume continues the run\n"
+            )
+        raise
     write_results(args.out, result, scenario=sc)
     cps.finish()
     if cps.resumed_from is not None:
