@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import enum
 import json
 import struct
 import subprocess
@@ -31,6 +32,8 @@ from railvbi.distributed.messages import (
     MESSAGE_TYPES,
     SCHEMA_VERSION,
     BridgeData,
+    Checkpoint,
+    CheckpointAck,
     Control,
     Dropped,
     Join,
@@ -132,6 +135,22 @@ def _examples() -> dict[str, Message]:
             reason="VehicleData step 7 from 'vehicle2': a[1] is nan",
             size=2**33 + 5,
             count=1,
+        ),
+        Checkpoint(
+            **head,
+            sender="interface",
+            kind=Checkpoint.Kind.COMPLETE,
+            participants=("vehicle0", "bridge", "interface"),
+            sha256=("ab" * 32, "cd" * 32, "ef" * 32),
+            manifest_sha256="0123456789abcdef" * 4,
+        ),
+        CheckpointAck(
+            **head,
+            sender="vehicle2",
+            kind=CheckpointAck.Kind.SAVED,
+            file="vehicle2-000000007.npz",
+            size=2**33 + 7,
+            sha256="fe" * 32,
         ),
     ]
     return {msg.SCHEMA_NAME: msg for msg in examples}
@@ -643,6 +662,9 @@ def test_schema_name_for_key():
         k.bridge_data: BridgeData,
         k.solution: Solution,
         k.control: Control,
+        k.checkpoint: Checkpoint,
+        k.vehicle_checkpoint(3): CheckpointAck,
+        k.bridge_checkpoint: CheckpointAck,
     }
     assert {schema_name_for_key(key) for key in expected} == {c.SCHEMA_NAME for c in MESSAGE_TYPES}
     for key, cls in expected.items():
@@ -700,7 +722,7 @@ def _expected_fields(msg: Message) -> dict[str, object]:
             return value.hex()
         if isinstance(value, tuple):
             return list(value)
-        return int(value) if isinstance(value, Control.Kind) else value
+        return int(value) if isinstance(value, enum.IntEnum) else value
 
     header_names = ["run_id", "step", "schema_version", "sender", "sim_time"]
     body = {
@@ -722,6 +744,8 @@ def _topic(msg: Message) -> str:
         BridgeData: lambda m: keys.bridge_data,
         Solution: lambda m: keys.solution,
         Control: lambda m: keys.control,
+        Checkpoint: lambda m: keys.checkpoint,
+        CheckpointAck: lambda m: keys.vehicle_checkpoint(2),
     }[type(msg)](msg)
 
 

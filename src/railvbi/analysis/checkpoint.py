@@ -109,6 +109,32 @@ def _write(path: Path, data: bytes, durable: bool) -> None:
     os.replace(tmp, path)
 
 
+def part_bytes(arrays: dict[str, np.ndarray]) -> tuple[bytes, str]:
+    """A participant's part of a checkpoint as file bytes (npz), and their SHA-256."""
+    b = _npz_bytes(arrays)
+    return b, _sha(b)
+
+
+def read_part(data: bytes) -> dict[str, np.ndarray]:
+    """The arrays of a part's file bytes (:func:`part_bytes`)."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def sha256_of(data: bytes) -> str:
+    """SHA-256 of ``data`` (hex), as the manifest gives them."""
+    return _sha(data)
+
+
+def write_file(path: Path, data: bytes, durable: bool = True) -> None:
+    """Write ``data`` to ``path`` atomically (a temporary name, renamed), fsync'ed if
+    ``durable``."""
+    _write(path, data, durable)
+
+
+PARTS_DIR = "parts"  # a distributed run's participants write their parts here (in CHECKPOINT_DIR)
+
+
 def step_folders(out_dir) -> list[tuple[int, Path]]:
     """The complete checkpoints in ``out_dir`` as (step, folder), oldest first."""
     root = Path(out_dir) / CHECKPOINT_DIR
@@ -149,12 +175,22 @@ class Writer:
             return True
         return p.seconds > 0 and time.monotonic() - self._last_time >= p.seconds
 
-    def save(self, step: int, parts: dict[str, dict[str, np.ndarray]], data: np.ndarray) -> Path:
+    def save(
+        self,
+        step: int,
+        parts: dict[str, dict[str, np.ndarray]],
+        data: np.ndarray,
+        external: dict[str, dict] | None = None,
+        extra: dict | None = None,
+    ) -> Path:
         """Write the checkpoint of ``step``: ``parts`` by participant, history rows 0..step of
-        ``data``. RunError if the disk refuses (the run stops; the last complete one stays)."""
+        ``data``; ``external``: parts other processes wrote already (a distributed run's
+        participants, in ``parts/``), as manifest entries (``file`` relative to the step folder,
+        ``bytes``, ``sha256``); ``extra``: more manifest keys (the run id). RunError if the
+        disk refuses (the run stops; the last complete one stays)."""
         t0 = time.perf_counter()
         try:
-            folder = self._save(step, parts, data)
+            folder = self._save(step, parts, data, external or {}, extra or {})
         except OSError as exc:
             raise RunError(
                 f"cannot write the checkpoint of step {step} in {self.root}: {exc.strerror or exc}"
@@ -164,7 +200,7 @@ class Writer:
         self._last_time = time.monotonic()
         return folder
 
-    def _save(self, step: int, parts, data: np.ndarray) -> Path:
+    def _save(self, step: int, parts, data: np.ndarray, external: dict, extra: dict) -> Path:
         if self.fresh:
             shutil.rmtree(self.root, ignore_errors=True)
             self.fresh = False
@@ -187,7 +223,9 @@ class Writer:
             b = _npz_bytes(arrays)
             _write(partial / f"{name}.npz", b, self.durable)
             files[name] = {"file": f"{name}.npz", "bytes": len(b), "sha256": _sha(b)}
+        files.update(external)
         manifest = {
+            **extra,
             "format": FORMAT,
             "step": step,
             "identity": self.ident,
@@ -210,12 +248,23 @@ class Writer:
         for p in hist.iterdir():  # rows of checkpoints that were never completed
             if p.name not in keep:
                 p.unlink(missing_ok=True)
+        if external and (self.root / PARTS_DIR).is_dir():  # the participants' older parts
+            used = {Path(e["file"]).name for e in external.values()}
+            for p in (self.root / PARTS_DIR).iterdir():
+                if p.name not in used and not p.name.endswith(".tmp"):
+                    p.unlink(missing_ok=True)
         self.segments, self.last_step = segments, step
         return folder
 
     def finish(self) -> None:
         """The run is complete and its results written: its checkpoints are removed."""
         shutil.rmtree(self.root, ignore_errors=True)
+
+    def clear(self) -> None:
+        """Remove the checkpoints of an earlier run now (a distributed run, whose participants
+        write their parts before the interface's first save)."""
+        shutil.rmtree(self.root, ignore_errors=True)
+        self.fresh = False
 
 
 def _fsync_dir(path: Path) -> None:
@@ -240,6 +289,8 @@ class Checkpoint:
     rows: np.ndarray
     segments: list[dict]
     folder: Path
+    manifest: dict = field(default_factory=dict)  # (without its own SHA-256, ``manifest_sha256``)
+    manifest_sha256: str = ""
 
 
 def _read_verified(path: Path, entry: dict, what: str) -> bytes:
@@ -289,9 +340,11 @@ def load(out_dir, ident: dict, part_names: list[str], force: bool = False) -> Ch
     if _sha(_canonical(manifest)) != stated:
         raise CheckpointError(f"{mpath}: changed since it was written (SHA-256 differs)")
     try:
-        return _load(folder, mpath, manifest, ident, part_names, force)
+        cp = _load(folder, mpath, manifest, ident, part_names, force)
     except (KeyError, TypeError, ValueError) as exc:  # a manifest of another layout
         raise CheckpointError(f"{mpath}: corrupt ({type(exc).__name__}: {exc})") from None
+    cp.manifest, cp.manifest_sha256 = manifest, stated
+    return cp
 
 
 def _load(folder: Path, mpath: Path, manifest: dict, ident: dict, part_names, force) -> Checkpoint:

@@ -67,6 +67,20 @@ class BridgeNode(Participant):
         """Back-substitute every contact force (the bridge receives -lam)."""
         self.solver.advance(solution.lam)
 
+    @property
+    def ack_key(self) -> str:
+        """railvbi/<run>/bridge/checkpoint."""
+        return self.keys.bridge_checkpoint
+
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        """The bridge's state at the step boundary (its part of a checkpoint)."""
+        return self.solver.checkpoint_state()
+
+    def restore_state(self, state: dict[str, np.ndarray]) -> None:
+        """Continue from a state of :meth:`checkpoint_state`."""
+        self.solver.restore_state(state)
+        self._packed = None
+
     def _message(self, step, d, F) -> BridgeData:
         return BridgeData(**self._fields(step, d, F))
 

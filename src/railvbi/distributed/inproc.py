@@ -38,6 +38,7 @@ def run_in_memory(
     requested_slots=None,
     bus: InMemoryBus | None = None,
     participants_hook=None,
+    checkpoints=None,
 ) -> RunResult:
     """Run ``scenario`` with the interface in this thread and every participant in its own.
 
@@ -45,15 +46,25 @@ def run_in_memory(
     adjust the interface node before it runs (tests), ``participants_hook(nodes)`` sees the
     participant nodes before they start (tests). ``requested_slots``: the slot each vehicle
     process asks for (-1: any; default all -1). ``bus``: the bus to use (tests that add other
-    sessions to it). Participant errors are re-raised.
+    sessions to it). Participant errors are re-raised. ``checkpoints``
+    (:class:`railvbi.analysis.checkpoint.Options`): coordinated checkpoints into its folder, or
+    the resumption of the last one there (docs/guide/checkpoints.md).
     """
+    from railvbi.analysis.checkpoint import CHECKPOINT_DIR
+
+    folder = None if checkpoints is None else checkpoints.out_dir / CHECKPOINT_DIR
     bus = bus or InMemoryBus()
     n = participant_count(scenario)
     slots = list(requested_slots) if requested_slots is not None else [-1] * n
     if len(slots) != n:
         raise ValueError(f"requested_slots: {len(slots)} values for {n} vehicle processes")
-    nodes: list[Participant] = [BridgeNode(bus.session(), scenario, run_id, timeouts=timeouts)]
-    nodes += [VehicleNode(bus.session(), scenario, run_id, slot, timeouts) for slot in slots]
+    nodes: list[Participant] = [
+        BridgeNode(bus.session(), scenario, run_id, timeouts=timeouts, checkpoints=folder)
+    ]
+    nodes += [
+        VehicleNode(bus.session(), scenario, run_id, slot, timeouts, checkpoints=folder)
+        for slot in slots
+    ]
     if shuffle_seed is not None:
         random.Random(shuffle_seed).shuffle(nodes)
     if participants_hook is not None:
@@ -93,7 +104,7 @@ def run_in_memory(
         for th in later:
             th.start()
     iface_transport = bus.session()
-    iface = InterfaceNode(iface_transport, scenario, run_id, recorder, timeouts)
+    iface = InterfaceNode(iface_transport, scenario, run_id, recorder, timeouts, checkpoints=checkpoints)
     if interface_hook is not None:
         interface_hook(iface)
     try:

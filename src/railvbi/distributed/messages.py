@@ -90,6 +90,31 @@ The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or
       uint64 count = 6;
     }
 
+    message Checkpoint {
+      enum Kind {
+        SAVE = 0;
+        COMPLETE = 1;
+        RESTORE = 2;
+      }
+      Header header = 1;
+      Kind kind = 2;
+      repeated string participants = 3;
+      repeated string sha256 = 4;
+      string manifest_sha256 = 5;
+    }
+
+    message CheckpointAck {
+      enum Kind {
+        SAVED = 0;
+        RESTORED = 1;
+      }
+      Header header = 1;
+      Kind kind = 2;
+      string file = 3;
+      uint64 size = 4;
+      string sha256 = 5;
+    }
+
 (``proto_source()`` renders this listing from the definitions below; a test keeps the two equal.)
 
 Python side
@@ -149,6 +174,8 @@ __all__ = [
     "MESSAGE_TYPES",
     "BridgeData",
     "DROP_KINDS",
+    "Checkpoint",
+    "CheckpointAck",
     "Control",
     "Dropped",
     "Join",
@@ -170,7 +197,7 @@ __all__ = [
     "validate_flexibility",
 ]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 PACKAGE = "railvbi.v1"
 PROTO_FILE = "railvbi/v1/messages.proto"
 
@@ -646,6 +673,54 @@ class Dropped(Message):
     count: int = _pb(6, "uint64")
 
 
+@dataclass(frozen=True, eq=False)
+class Checkpoint(Message):
+    """The interface's checkpoint orders, and its record of a complete checkpoint
+    (docs/guide/checkpoints.md). ``step`` is the step boundary: the state after step ``step``.
+
+    kind : SAVE (every participant writes its part and answers with a ``CheckpointAck``),
+        COMPLETE (every part is acknowledged and the manifest written: the set is complete),
+        RESTORE (a resumed run: every participant restores its part and goes on from there)
+    participants : COMPLETE and RESTORE: the participants whose parts the checkpoint holds
+    sha256 : their parts' SHA-256, in the order of ``participants``
+    manifest_sha256 : COMPLETE and RESTORE: the SHA-256 of the checkpoint's manifest
+    """
+
+    class Kind(enum.IntEnum):
+        SAVE = 0
+        COMPLETE = 1
+        RESTORE = 2
+
+    SCHEMA_NAME: ClassVar[str] = "railvbi.v1.Checkpoint"
+
+    kind: Checkpoint.Kind = _pb(2, "Kind")
+    participants: tuple[str, ...] = _pb(3, "repeated string")
+    sha256: tuple[str, ...] = _pb(4, "repeated string")
+    manifest_sha256: str = _pb(5, "string")
+
+
+@dataclass(frozen=True, eq=False)
+class CheckpointAck(Message):
+    """A participant's answer to a ``Checkpoint``: its part of the checkpoint of ``step`` is
+    written (SAVED) or restored (RESTORED).
+
+    file : the part's file name (in the run's checkpoint folder ``parts/``)
+    size : its size [bytes]
+    sha256 : its SHA-256
+    """
+
+    class Kind(enum.IntEnum):
+        SAVED = 0
+        RESTORED = 1
+
+    SCHEMA_NAME: ClassVar[str] = "railvbi.v1.CheckpointAck"
+
+    kind: CheckpointAck.Kind = _pb(2, "Kind")
+    file: str = _pb(3, "string")
+    size: int = _pb(4, "uint64")
+    sha256: str = _pb(5, "string")
+
+
 DROP_KINDS = (
     "undecodable",
     "wrong_run",
@@ -672,6 +747,8 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Solution,
     Control,
     Dropped,
+    Checkpoint,
+    CheckpointAck,
 )
 _BY_NAME: dict[str, type[Message]] = {cls.SCHEMA_NAME: cls for cls in MESSAGE_TYPES}
 
@@ -939,6 +1016,9 @@ _KEYS: dict[str, tuple[str, type[Message] | None]] = {
     "solution": ("interface/solution", Solution),
     "control": ("interface/control", Control),
     "dropped": ("interface/dropped", Dropped),  # recorded, never published
+    "checkpoint": ("interface/checkpoint", Checkpoint),
+    "vehicle_checkpoint": ("vehicle/{slot}/checkpoint", CheckpointAck),
+    "bridge_checkpoint": ("bridge/checkpoint", CheckpointAck),
     "alive": ("alive/{participant}", None),  # liveliness tokens: no payload
 }
 _PLACEHOLDER = re.compile(r"\{(\w+)\}")
@@ -1032,6 +1112,27 @@ class Keys:
     @property
     def control(self) -> str:
         return self._key("control")
+
+    @property
+    def checkpoint(self) -> str:
+        """The interface's ``Checkpoint`` orders and records."""
+        return self._key("checkpoint")
+
+    def vehicle_checkpoint(self, slot: int) -> str:
+        """Vehicle ``slot``'s ``CheckpointAck``."""
+        slot = operator.index(slot)
+        if slot < 0:
+            raise ValueError(f"slot must be >= 0 (got {slot})")
+        return self._key("vehicle_checkpoint", slot=slot)
+
+    @property
+    def vehicle_checkpoint_all(self) -> str:
+        return self._all("vehicle_checkpoint")
+
+    @property
+    def bridge_checkpoint(self) -> str:
+        """The bridge's ``CheckpointAck``."""
+        return self._key("bridge_checkpoint")
 
     def alive(self, participant: str) -> str:
         return self._key("alive", participant=_check_chunk("participant", participant))

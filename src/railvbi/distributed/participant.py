@@ -40,9 +40,12 @@ import queue
 import time
 import uuid
 from dataclasses import dataclass
+from pathlib import Path
 
 from railvbi._version import __version__
 from railvbi.distributed.messages import (
+    Checkpoint,
+    CheckpointAck,
     Control,
     Join,
     JoinReply,
@@ -113,8 +116,14 @@ class Participant:
         timeouts: Timeouts = Timeouts(),
         log=None,
         secure: bool = False,
+        checkpoints=None,
     ):
         self.transport = transport
+        # the run's checkpoint folder (docs/guide/checkpoints.md): parts are written in parts/
+        self.checkpoints = None if checkpoints is None else Path(checkpoints)
+        self._save_at = -1  # a SAVE for a step not reached yet: saved right after its advance
+        self._acks: dict[int, bytes] = {}  # step -> the CheckpointAck sent (repeated on request)
+        self._restore_bytes = b""  # the RESTORE obeyed (a repeated one is ignored)
         self.scenario = scenario
         self.keys = Keys(run_id)
         self.run_id = run_id
@@ -161,6 +170,19 @@ class Participant:
         """Work for ``step`` that needs no solution, done while waiting for one (default none)."""
 
     @property
+    def ack_key(self) -> str:
+        """Key this participant publishes its ``CheckpointAck`` on."""
+        raise NotImplementedError
+
+    def checkpoint_state(self) -> dict:
+        """The subsystem's state at a step boundary, as arrays (its part of a checkpoint)."""
+        raise NotImplementedError
+
+    def restore_state(self, state: dict) -> None:
+        """Continue from a state of :meth:`checkpoint_state`."""
+        raise NotImplementedError
+
+    @property
     def data_key(self) -> str:
         """Key this participant publishes its step data on."""
         raise NotImplementedError
@@ -185,9 +207,11 @@ class Participant:
         t.subscribe(k.start, q, "start")
         t.subscribe(k.solution, q, "solution")
         t.subscribe(k.control, q, "control")
+        t.subscribe(k.checkpoint, q, "checkpoint")
         t.watch_tokens(k.alive("interface"), q, "alive")
         self._join(q)  # declares our liveliness token
         pub = t.publisher(self.data_key)
+        self._ack_pub = t.publisher(self.ack_key)
         start, start_bytes = self._wait_start(q)
         init = self.initialize(start).to_bytes()
         pub.put(init)
@@ -214,6 +238,11 @@ class Participant:
             if ev.tag == "control":
                 if self._on_control(ev, finished):
                     return
+                continue
+            if ev.tag == "checkpoint":
+                if self._on_checkpoint(ev, pub):
+                    last_solution = b""
+                    finished = self.step > self.n_steps
                 continue
             if ev.tag != "solution":
                 continue  # e.g. the JoinReply of another participant
@@ -252,11 +281,130 @@ class Participant:
             self.advance(sol)
             last_solution = ev.payload
             self.step += 1
+            if self._save_at == self.step - 1:  # a SAVE of this step came before its Solution
+                self._save(self._save_at)
             pub.put(self.data_bytes(self.step))
             if self.step > self.n_steps:
                 finished = True
             else:
                 self.ahead(self.step + 1)
+
+    def _on_checkpoint(self, ev: Event, pub) -> bool:
+        """A ``Checkpoint`` of the interface. SAVE of step n: write this participant's part once
+        its state is that of the end of step n (now, or right after the Solution of step n) and
+        acknowledge it (again, if asked again). RESTORE of step n (a resumed run, right after the
+        Start): read and verify the part, continue from there and send the data of step n + 1.
+        Returns True when the state was restored."""
+        msg = self._receive(Checkpoint, ev)
+        if msg is None:
+            return False
+        n = int(msg.step)
+        if msg.kind == Checkpoint.Kind.SAVE:
+            if n in self._acks:
+                self._ack_pub.put(self._acks[n])
+            elif self.step == n + 1:
+                self._save(n)
+            elif self.step <= n:
+                self._save_at = n
+            else:
+                self.drops(ev.key, "stale", f"Checkpoint SAVE of step {n} at step {self.step}", 0)
+            return False
+        if msg.kind != Checkpoint.Kind.RESTORE:
+            return False
+        if ev.payload == self._restore_bytes:
+            return False  # the same RESTORE again
+        if self.step != 1 or self._restore_bytes:
+            self._conflict(ev, f"a Checkpoint RESTORE of step {n} at step {self.step}")
+        self._restore(n, msg)
+        self._restore_bytes = ev.payload
+        self.step = n + 1
+        pub.put(self.data_bytes(self.step))
+        if self.step <= self.n_steps:
+            self.ahead(self.step + 1)
+        return True
+
+    def _part_path(self, step: int) -> Path:
+        from railvbi.analysis.checkpoint import PARTS_DIR
+
+        if self.checkpoints is None:
+            raise RunFailed(
+                f"{self.name}: the interface asks for a checkpoint and this process has no "
+                "checkpoint folder (service --checkpoints DIR)",
+                self.name,
+                self.step,
+            )
+        return self.checkpoints / PARTS_DIR / f"{self.name}-{step:09d}.npz"
+
+    def _save(self, step: int) -> None:
+        """Write this participant's part of the checkpoint of ``step`` and acknowledge it."""
+        from railvbi.analysis.checkpoint import part_bytes, write_file
+
+        path = self._part_path(step)
+        data, sha = part_bytes(self.checkpoint_state())
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_file(path, data)
+        except OSError as exc:
+            raise RunFailed(
+                f"{self.name}: cannot write its checkpoint part {path}: {exc.strerror or exc}",
+                self.name,
+                self.step,
+            ) from None
+        self._send_ack(step, CheckpointAck.Kind.SAVED, path.name, len(data), sha)
+        self._save_at = -1
+        self.log(f"checkpoint of step {step}: {path.name}")
+
+    def _send_ack(self, step: int, kind, file: str, size: int, sha: str) -> None:
+        ack = CheckpointAck(
+            run_id=self.run_id,
+            step=step,
+            sender=self.name,
+            sim_time=step * self.scenario.run["dt"],
+            kind=kind,
+            file=file,
+            size=size,
+            sha256=sha,
+        ).to_bytes()
+        self._acks = {step: ack}
+        self._ack_pub.put(ack)
+
+    def _restore(self, step: int, msg: Checkpoint) -> None:
+        """Read, verify and restore this participant's part of the checkpoint of ``step``."""
+        from railvbi.analysis.checkpoint import read_part, sha256_of
+
+        if self.name not in msg.participants:
+            raise RunFailed(
+                f"{self.name}: the checkpoint of step {step} has no part for {self.name}",
+                self.name,
+                self.step,
+            )
+        expected = msg.sha256[msg.participants.index(self.name)]
+        path = self._part_path(step)
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise RunFailed(
+                f"{self.name}: cannot read its checkpoint part {path}: {exc.strerror or exc}",
+                self.name,
+                self.step,
+            ) from None
+        if sha256_of(data) != expected:
+            raise RunFailed(
+                f"{self.name}: its checkpoint part {path} changed since it was written "
+                "(SHA-256 differs)",
+                self.name,
+                self.step,
+            )
+        try:
+            self.restore_state(read_part(data))
+        except (KeyError, ValueError) as exc:
+            raise RunFailed(
+                f"{self.name}: its checkpoint part {path} does not fit this run ({exc})",
+                self.name,
+                self.step,
+            ) from None
+        self._send_ack(step, CheckpointAck.Kind.RESTORED, path.name, len(data), expected)
+        self.log(f"restored the checkpoint of step {step}")
 
     def _on_control(self, ev: Event, finished: bool) -> bool:
         """A Control message: True to end the run (STOP after the last step); raises for an

@@ -18,6 +18,8 @@ from collections.abc import Callable
 
 from railvbi.distributed.messages import (
     BridgeData,
+    Checkpoint,
+    CheckpointAck,
     Control,
     Dropped,
     Join,
@@ -55,6 +57,8 @@ def size_bounds(scenario) -> dict[str, int]:
         JoinReply.SCHEMA_NAME: _TEXT,
         Control.SCHEMA_NAME: _TEXT,
         Dropped.SCHEMA_NAME: _TEXT,
+        Checkpoint.SCHEMA_NAME: 80 * (participants + 1) + _TEXT,
+        CheckpointAck.SCHEMA_NAME: _SLACK,
     }
 
 

@@ -71,6 +71,19 @@ class VehicleNode(Participant):
         """Back-substitute this vehicle's contact forces."""
         self.solver.advance(solution.lam[self.contacts])
 
+    @property
+    def ack_key(self) -> str:
+        """railvbi/<run>/vehicle/<slot>/checkpoint."""
+        return self.keys.vehicle_checkpoint(self.slot)
+
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        """This vehicle's state at the step boundary (its part of a checkpoint)."""
+        return self.solver.checkpoint_state()
+
+    def restore_state(self, state: dict[str, np.ndarray]) -> None:
+        """Continue from a state of :meth:`checkpoint_state`."""
+        self.solver.restore_state(state)
+
     def _message(self, step, d, flexibility, lam) -> VehicleData:
         return VehicleData(**self._fields(step, d, flexibility, lam))
 

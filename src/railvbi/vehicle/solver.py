@@ -254,6 +254,14 @@ class VehicleSolver:
         n, s = self.model.n_dof, self._group.S[0]
         return self.u_static + s[:n], s[2 * n :]
 
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        """The state at a step boundary (``VehicleGroup.checkpoint_state``)."""
+        return self._group.checkpoint_state(0)
+
+    def restore_state(self, state: dict[str, np.ndarray]) -> None:
+        """Set the state of :meth:`checkpoint_state` (ValueError: wrong shape)."""
+        self._group.restore_state(0, state)
+
     def increment_rhs(self, step: int) -> np.ndarray:
         """R of ``Khat du = R + W lam`` in deviation coordinates (the load -W lam_s is constant)."""
         return self._group.increment_rhs(0, step)

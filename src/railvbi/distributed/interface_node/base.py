@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from typing import Any
 
 from railvbi.distributed.messages import (
+    CheckpointAck,
     Control,
     Dropped,
     Keys,
@@ -36,8 +38,10 @@ class NodeBase:
         progress=None,
         log=None,
         secure: bool = False,
+        checkpoints=None,
     ):
         self.transport = transport
+        self.checkpoints = checkpoints  # railvbi.analysis.checkpoint.Options, or None: none
         self.scenario = scenario
         self.run_id = run_id
         self.keys = Keys(run_id)
@@ -58,6 +62,13 @@ class NodeBase:
         # the participant each data key belongs to
         self._owner = {self.keys.vehicle_data(k): f"vehicle{k}" for k in self.vehicle_slots}
         self._owner[self.keys.bridge_data] = "bridge"
+        self._ack_owner = {self.keys.vehicle_checkpoint(k): f"vehicle{k}" for k in self.vehicle_slots}
+        self._ack_owner[self.keys.bridge_checkpoint] = "bridge"
+        self._ck_acks: dict[tuple[int, str, int], CheckpointAck] = {}  # (step, name, kind) -> ack
+        self._ck_writer: Any = None  # railvbi.analysis.checkpoint.Writer (checkpoints on)
+        self._resume_cp: Any = None  # railvbi.analysis.checkpoint.Checkpoint (resuming)
+        self._paused = False  # a resumed run records nothing before its RESTORE
+        self._skip_through = 0  # data of steps 1 .. this (a resumed session's, before its RESTORE)
         self._slot_names = {k: f"vehicle{k}" for k in self.vehicle_slots}  # slot -> participant
         self._bounds = size_bounds(scenario)
         self.assigned: dict[str, str] = {}  # participant name -> instance id
@@ -91,7 +102,7 @@ class NodeBase:
             raise KeyboardInterrupt
 
     def _record(self, key: str, payload: bytes, step: int) -> None:
-        if self.recorder is not None:
+        if self.recorder is not None and not self._paused:
             self.recorder.record(key, payload, step)
 
     def _flush(self) -> None:
@@ -176,4 +187,19 @@ class NodeBase:
         raise NotImplementedError
 
     def _on_join(self, ev) -> None:
+        raise NotImplementedError
+
+    def _on_ack(self, ev) -> None:
+        raise NotImplementedError
+
+    def _wait(self, q, deadline: float, what, resend=None):
+        raise NotImplementedError
+
+    def _data(self, ev, step: int, got: dict) -> None:
+        raise NotImplementedError
+
+    def _gather(self, q, step: int, resend=None) -> dict:
+        raise NotImplementedError
+
+    def _row(self, step: int, got: dict, lam, out):
         raise NotImplementedError

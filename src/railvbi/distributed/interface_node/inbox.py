@@ -72,6 +72,9 @@ class Inbox(NodeBase):
         if ev.tag == "join":
             self._on_join(ev)
             return None
+        if ev.tag == "ack":
+            self._on_ack(ev)
+            return None
         return ev
 
     def _abort_if_router_lost(self) -> None:
@@ -136,6 +139,8 @@ class Inbox(NodeBase):
         except Drop as d:
             return self._drop_data(name, ev, d)
         s = msg.step
+        if 0 < s <= self._skip_through:  # a resumed session's data from before its RESTORE
+            return None
         if s == step:
             if name in got:
                 return self._duplicate(name, ev, self._used[name].get(s))

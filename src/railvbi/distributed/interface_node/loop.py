@@ -25,6 +25,7 @@ from railvbi.analysis.state_guard import (
     numerics,
 )
 from railvbi.distributed.interface_node.admission import Admission
+from railvbi.distributed.interface_node.checkpoints import Checkpoints
 from railvbi.distributed.interface_node.inbox import Inbox
 from railvbi.distributed.messages import (
     Control,
@@ -39,7 +40,7 @@ from railvbi.interface.coordinator import contact_rail, initial_rail_rates
 from railvbi.interface.llm import assemble_vehicle_flexibility, solve_interface
 
 
-class InterfaceNode(Admission, Inbox):
+class InterfaceNode(Admission, Inbox, Checkpoints):
     """The coordinator of one run over ``transport``.
 
     Parameters
@@ -53,6 +54,9 @@ class InterfaceNode(Admission, Inbox):
     log : optional callable(text) for lines for people
     secure : the deployment authenticates every participant's keys (a router with access
         control): only named joins, and a bad message on a participant's own key aborts the run
+    checkpoints : :class:`railvbi.analysis.checkpoint.Options` (its ``out_dir`` the run's
+        checkpoint folder, ``resume``, ``force``, ``policy``): coordinated checkpoints and
+        resumption (:mod:`.checkpoints`); None: none
     """
 
     def run(self, on_result=None) -> RunResult:
@@ -67,8 +71,12 @@ class InterfaceNode(Admission, Inbox):
         t.subscribe(k.join_all, q, "join")
         t.subscribe(k.vehicle_data_all, q, "vdata")
         t.subscribe(k.bridge_data, q, "bdata")
+        t.subscribe(k.vehicle_checkpoint_all, q, "ack")
+        t.subscribe(k.bridge_checkpoint, q, "ack")
         t.watch_tokens(k.alive_all, q, "alive")
         t.declare_token(k.alive("interface"))
+        ck_pub = t.publisher(k.checkpoint)
+        self._ck_begin()  # a checkpoint to resume from is verified before anyone joins
         self._control_pub = t.publisher(k.control)
         self._reply_pub = t.publisher(k.join_reply)
         start_pub = t.publisher(k.start)
@@ -138,11 +146,17 @@ class InterfaceNode(Admission, Inbox):
         guard = StateGuard(sc, cols, lam)
         self._guard(guard, 0, data[0])
         checked = 1  # the first row the guard has not seen
-        self.step = 1
-        got = self._gather(q, 1)
+        first = 1
+        if self._resume_cp is not None:
+            n, lam, resumed_delta, got = self._ck_restore(q, ck_pub, data)
+            delta = resumed_delta if law is not None else None
+            first = n + 1
+        else:
+            self.step = 1
+            got = self._gather(q, 1)
         dV = np.zeros(self.n_c)
         v_slices = [(f"vehicle{s}", self.slices[s]) for s in self.vehicle_slots]
-        for step in range(1, self.n_steps + 1):
+        for step in range(first, self.n_steps + 1):
             # the critical path: this step's data -> its Solution, published at once
             for name, sl in v_slices:
                 dV[sl] = got[name].d
@@ -183,9 +197,15 @@ class InterfaceNode(Admission, Inbox):
                     checked = step
                 if self.progress is not None:
                     self.progress(step - 1, self.n_steps)
+            save = self._ck_due(step)
+            if save:  # every participant saves its state at the end of this step
+                self._ck_request(ck_pub, step)
             self._flush()
             self.step = step + 1
             got = self._gather(q, step + 1)  # the state at `step` (and d for the next step)
+            if save:  # the set complete before anyone goes past this step
+                self._ck_complete(q, ck_pub, step, got, lam, delta, data)
+                self._flush()
         self._row(self.n_steps, got, lam, data[self.n_steps])
         self._guard_rows(guard, checked, data[checked : self.n_steps + 1])
         if self.progress is not None:
@@ -208,6 +228,8 @@ class InterfaceNode(Admission, Inbox):
                 on_result(result)
             except RunError as exc:  # the results cannot be written (a full disk): tell everyone
                 raise self._abort(str(exc)) from None
+        if self._ck_writer is not None:  # the run is complete: its checkpoints go
+            self._ck_writer.finish()
         stop = Control(
             run_id=self.run_id,
             step=self.n_steps,

@@ -26,6 +26,10 @@ message type, first differing field) and nothing after it is compared.
   participant. The number of repeats is not compared. Joins that were refused (a process that
   did not belong to the run) and joins whose reply is not in the log cannot be regenerated;
   they are skipped and counted in the notes.
+- ``interface/checkpoint`` and the participants' ``.../checkpoint`` (``Checkpoint``,
+  ``CheckpointAck``): the coordinated checkpoints (docs/guide/checkpoints.md). The re-run writes
+  none: not compared, counted in the notes. A resumed run's log holds the interrupted session up to
+  the checkpoint and the resumed one after it, which is compared as an uninterrupted run.
 - ``interface/dropped``: the interface's records of messages it did not use. They record what
   other processes sent (an attacker, a misconfigured process), which a re-run cannot
   regenerate: not compared, counted in the notes.
@@ -56,6 +60,8 @@ import numpy as np
 from railvbi._version import __version__
 from railvbi.analysis.environment import environment_differences
 from railvbi.distributed.messages import (
+    Checkpoint,
+    CheckpointAck,
     Control,
     Dropped,
     Join,
@@ -213,6 +219,9 @@ _JOIN_SKIP = ("instance_id", "sender")
 _REPLY_SKIP = ("instance_id",)
 
 
+_CHECKPOINTS = (Checkpoint.SCHEMA_NAME, CheckpointAck.SCHEMA_NAME)  # not compared (see notes)
+
+
 def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
     """Re-run the recorded scenario in this process and compare every recorded message.
 
@@ -262,7 +271,7 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
     gen_items = [(schema_name_for_key(k), k, p) for k, p, _ in cap.messages]
     gen: dict[str, list[bytes]] = {}
     for schema, key, payload in gen_items:
-        if schema in (Join.SCHEMA_NAME, JoinReply.SCHEMA_NAME, Dropped.SCHEMA_NAME):
+        if schema in (Join.SCHEMA_NAME, JoinReply.SCHEMA_NAME, Dropped.SCHEMA_NAME, *_CHECKPOINTS):
             continue
         seq = gen.setdefault(key, [])
         if schema == Start.SCHEMA_NAME and seq and seq[-1] == payload:
@@ -325,11 +334,14 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
         except MessageError:
             return None
 
-    skipped_dropped = 0
+    skipped_dropped = skipped_checkpoints = 0
     for i, m in enumerate(log.messages):
         mtype = m.schema_name.rpartition(".")[2] or "?"
         if m.schema_name == Dropped.SCHEMA_NAME:
             skipped_dropped += 1
+            continue
+        if m.schema_name in _CHECKPOINTS:
+            skipped_checkpoints += 1
             continue
         if m.schema_name in (Join.SCHEMA_NAME, JoinReply.SCHEMA_NAME):
             try:
@@ -439,6 +451,12 @@ def verify(log: RunLog, *, timeouts=None) -> VerifyResult:
     if skipped_dropped:
         notes.append(
             f"{skipped_dropped} Dropped records (messages the interface did not use) not compared"
+        )
+    if skipped_checkpoints:
+        notes.append(
+            f"{skipped_checkpoints} checkpoint messages (Checkpoint, CheckpointAck) not compared: "
+            "the re-run writes no checkpoints; the messages after a resumption are compared as "
+            "those of an uninterrupted run"
         )
     if skipped_refused:
         notes.append(f"{skipped_refused} Join/JoinReply messages of refused processes not compared")
