@@ -240,12 +240,18 @@ def test_resume_without_checkpoint_says_so(tmp_path, capsys):
     assert code == 2 and "the run there finished" in err and len(err.strip().splitlines()) == 1, err
 
 
-@pytest.mark.parametrize("extra", [["--engine", "fast"], ["--transport", "zenoh"]])
-def test_resume_of_other_engines_is_refused(tmp_path, capsys, extra):
-    """--resume continues an in-process step-engine run only (exit 2, naming the options)."""
-    code = main(["run", str(YANG), "--out", str(tmp_path), "--resume", *extra])
+def test_resume_of_the_fast_engine_is_refused(tmp_path, capsys):
+    """--resume continues a run of the step engine (exit 2, naming the option)."""
+    code = main(["run", str(YANG), "--out", str(tmp_path), "--resume", "--engine", "fast"])
     err = capsys.readouterr().err
-    assert code == 2 and "--resume continues an in-process run" in err, err
+    assert code == 2 and "--resume continues a run of the step engine" in err, err
+
+
+def test_zenoh_resume_without_checkpoint_says_so(tmp_path, capsys):
+    """--transport zenoh --resume in a folder without checkpoint: exit 2 before any process."""
+    code = main(["run", str(YANG), "--out", str(tmp_path), "--resume", "--transport", "zenoh"])
+    err = capsys.readouterr().err
+    assert code == 2 and "no checkpoint to resume from" in err, err
 
 
 def test_a_fresh_run_replaces_an_earlier_runs_checkpoints(tmp_path):

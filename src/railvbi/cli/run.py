@@ -87,13 +87,16 @@ def run(args) -> int:
 
         interaction.check_applicable(sc)
         interaction.require_compiled()
-    if args.resume and (args.transport != "inproc" or args.engine != "step"):
-        raise InputError(
-            "--resume continues an in-process run of the step engine "
-            f"(got --transport {args.transport}, --engine {args.engine})"
-        )
+    if args.resume and args.engine != "step":
+        raise InputError(f"--resume continues a run of the step engine (got --engine {args.engine})")
     if args.transport == "zenoh":  # the launcher runs the same checks, before it starts anything
         from railvbi.distributed.launch import run_embedded
+
+        resumed = None
+        if args.resume:
+            from railvbi.analysis.checkpoint import STEP_PREFIX, last_checkpoint_folder
+
+            resumed = int(last_checkpoint_folder(args.out).name[len(STEP_PREFIX) :])
 
         status = run_embedded(
             args.scenario,
@@ -106,8 +109,11 @@ def run(args) -> int:
             force=args.force,
             strict=args.strict,
             warn=print_warning,
+            resume=args.resume,
         )
         if status == 0:
+            if resumed is not None:
+                sys.stderr.write(f"railvbi: resumed from the checkpoint of step {resumed}\n")
             _finished(args.out, _read_summary(args.out))
         return status
     given = [o for o, v in (("--secure", args.secure), ("--run-id", args.run_id)) if v]

@@ -49,6 +49,19 @@ def add_parser(sub) -> None:
         help="only errors on stderr (no join/finish lines, no progress bar)",
     )
     add_check_arguments(p)
+    p.add_argument(
+        "--checkpoints",
+        metavar="DIR",
+        help="the run's checkpoint folder (docs/guide/checkpoints.md): vehicle, bridge: where "
+        "this process writes its parts (DIR/parts); interface: coordinate checkpoints "
+        "(run.checkpoint_every, run.checkpoint_seconds), DIR must be OUT/checkpoints",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="interface: continue the run in --out from its last complete checkpoint "
+        "(needs --checkpoints; --force: also one of another version or environment)",
+    )
     p.add_argument("--checked", action="store_true", help=argparse.SUPPRESS)  # by the launcher
     p.add_argument(
         "--progress",

@@ -240,9 +240,20 @@ def _participants(args, sc, run_id, transport, log, identity=None) -> int:
     from railvbi.distributed.vehicle_node import VehicleNode
 
     secure = identity is not None
+    folder = getattr(args, "checkpoints", None)
     nodes: list[Participant]
     if args.role == "bridge":
-        nodes = [BridgeNode(transport, sc, run_id, timeouts=_timeouts(args), log=log, secure=secure)]
+        nodes = [
+            BridgeNode(
+                transport,
+                sc,
+                run_id,
+                timeouts=_timeouts(args),
+                log=log,
+                secure=secure,
+                checkpoints=folder,
+            )
+        ]
     else:
         count = args.count
         if secure:
@@ -250,7 +261,9 @@ def _participants(args, sc, run_id, transport, log, identity=None) -> int:
         else:
             slots = [args.slot + i if args.slot >= 0 else -1 for i in range(count)]
         nodes = [
-            VehicleNode(transport, sc, run_id, slot, _timeouts(args), log, secure=secure)
+            VehicleNode(
+                transport, sc, run_id, slot, _timeouts(args), log, secure=secure, checkpoints=folder
+            )
             for slot in slots
         ]
     if len(nodes) == 1:
@@ -282,8 +295,18 @@ def _interface(args, sc, run_id, transport, log, identity=None) -> int:
     from railvbi.distributed.run_recorder import RunRecorder
 
     out = Path(args.out)
+    ck_opts, resumed = None, None
+    if getattr(args, "checkpoints", None):
+        from railvbi.analysis.checkpoint import Options
+
+        ck_opts = Options(out, resume=args.resume, force=getattr(args, "force", False))
+        if args.resume:  # verified before anything is written (exit 2, nothing changed)
+            resumed = resumable_checkpoint(sc, out, run_id, ck_opts.force)
     try:
         out.mkdir(parents=True, exist_ok=True)
+        interrupted = out / ".run.mcap.interrupted"
+        if resumed is not None and (out / "run.mcap").exists():
+            os.replace(out / "run.mcap", interrupted)
         recorder = RunRecorder(
             out / "run.mcap",
             sc,
@@ -291,14 +314,30 @@ def _interface(args, sc, run_id, transport, log, identity=None) -> int:
             Path(args.scenario).read_text(),
             args.set or (),
             security=identity.auth if identity is not None else "none",
+            extra_metadata=None if resumed is None else {"resumed_from_step": str(resumed)},
         )
+        if resumed is not None and interrupted.exists():  # the log up to the checkpoint
+            _copied, last = recorder.copy(interrupted, resumed)
+            if last < resumed:
+                log(f"[interface] the interrupted log reaches step {last} only, not {resumed}")
+            interrupted.unlink()
+        elif resumed is not None:
+            log(f"[interface] no run.mcap of the interrupted run: the log starts at step {resumed}")
     except OSError as exc:
         raise ServiceError(f"--out {out}: cannot write there: {exc}") from None
     progress = (
         None if args.quiet and not args.progress else Progress(f"{Path(args.scenario).name} (zenoh)")
     )
     node = InterfaceNode(
-        transport, sc, run_id, recorder, _timeouts(args), progress, log, secure=identity is not None
+        transport,
+        sc,
+        run_id,
+        recorder,
+        _timeouts(args),
+        progress,
+        log,
+        secure=identity is not None,
+        checkpoints=ck_opts,
     )
 
     def on_signal(signum, frame):  # acted on by the node between waits, never inside a write
@@ -320,6 +359,38 @@ def _interface(args, sc, run_id, transport, log, identity=None) -> int:
         raise
     recorder.close()  # RecordingError (exit 1, one line) if run.mcap cannot be finalized
     return 0
+
+
+def resumable_checkpoint(sc, out, run_id: str | None, force: bool) -> int:
+    """The step of the last complete checkpoint of the distributed run in ``out``, verified
+    (every part, the scenario, version, environment; ``run_id`` if given): CheckpointError (exit
+    2) otherwise."""
+    from railvbi.analysis import checkpoint as ck
+
+    train = sc.build_train()
+    names = [f"vehicle{k}" for k, v in enumerate(train.vehicles) if v.model.is_constrained]
+    ident = ck.identity(sc, "llm", sc.n_steps(train))
+    cp = ck.load(out, ident, [*names, "bridge", "interface"], force)
+    if run_id is not None and cp.manifest.get("run_id") != run_id:
+        raise ck.CheckpointError(
+            f"{cp.folder / 'manifest.json'}: a checkpoint of run {cp.manifest.get('run_id')!r}, "
+            f"not of run {run_id!r}"
+        )
+    return cp.step
+
+
+def checkpoint_run_id(out) -> str:
+    """The run id of the last complete checkpoint in ``out`` (a resumed run keeps it)."""
+    from railvbi.analysis import checkpoint as ck
+
+    mpath = ck.last_checkpoint_folder(out) / "manifest.json"
+    try:
+        run_id = json.loads(mpath.read_text()).get("run_id")
+    except (OSError, ValueError, AttributeError):
+        run_id = None
+    if not isinstance(run_id, str):
+        raise ck.CheckpointError(f"{mpath}: no run id (not a checkpoint of a distributed run)")
+    return run_id
 
 
 ROUTER_MAX_MESSAGE = 64 << 20  # [bytes] an open router's max_message_size (Zenoh's own: 1 GiB)
@@ -367,6 +438,21 @@ def check_service_args(args) -> None:
         raise ServiceError(f"service {args.role} needs --scenario")
     if args.role == "interface" and not args.out:
         raise ServiceError("service interface needs --out")
+    checkpoints = getattr(args, "checkpoints", None)
+    if getattr(args, "resume", False) and (args.role != "interface" or not checkpoints):
+        raise ServiceError("--resume: service interface with --checkpoints only")
+    if checkpoints and args.role == "router":
+        raise ServiceError("service router takes no --checkpoints")
+    if checkpoints and getattr(args, "secure", None):
+        raise ServiceError("--checkpoints: not available in a secure run yet")
+    if checkpoints and args.role == "interface":
+        from railvbi.analysis.checkpoint import CHECKPOINT_DIR
+
+        if Path(checkpoints).resolve() != (Path(args.out) / CHECKPOINT_DIR).resolve():
+            raise ServiceError(
+                f"--checkpoints {checkpoints}: the interface's is --out/{CHECKPOINT_DIR} "
+                f"({Path(args.out) / CHECKPOINT_DIR})"
+            )
     for name in ("join_timeout", "step_timeout"):
         if not getattr(args, name) > 0:
             raise ServiceError(f"--{name.replace('_', '-')} must be > 0")
@@ -434,6 +520,7 @@ def run_embedded(
     force: bool = False,
     strict: bool = False,
     warn: Callable[[str], None] | None = None,
+    resume: bool = False,
 ) -> int:
     """``railvbi run --transport zenoh``: every participant in its own process on loopback.
 
@@ -445,6 +532,10 @@ def run_embedded(
     The checks before a run (:func:`railvbi.analysis.checks.preflight`: plausibility, ``strict``, the
     work estimate, ``force``; the output folder) run here, once, before any process starts.
     Returns the exit status (that of the interface, or of the first participant that failed).
+
+    Open runs write coordinated checkpoints into ``out_dir/checkpoints`` by the scenario's policy
+    (docs/guide/checkpoints.md); ``resume`` continues from the last complete one (with its run
+    id), verified here before any process starts.
     """
     from railvbi.analysis.checks import preflight
     from railvbi.analysis.results import check_output_dir
@@ -458,6 +549,14 @@ def run_embedded(
         except ValueError as exc:
             raise ServiceError(f"--run-id: {exc}") from None
     check_output_dir(out_dir)
+    if resume:
+        if secure is not None:
+            raise ServiceError("--resume: not available with --secure yet")
+        saved_id = checkpoint_run_id(out_dir)
+        if run_id is not None and run_id != saved_id:
+            raise ServiceError(f"--run-id {run_id}: the checkpoint in {out_dir} is of run {saved_id}")
+        run_id = saved_id
+        resumable_checkpoint(sc, out_dir, run_id, force)
     preflight(sc, force=force, strict=strict, warn=warn or warning_log(), out_dir=out_dir)
     check_models(sc)  # as the in-process run does before its first step
     timeouts = ["--join-timeout", str(join_timeout), "--step-timeout", str(step_timeout), "--quiet"]
@@ -469,6 +568,10 @@ def run_embedded(
         run_id = run_id or new_run_id()
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         ids = {}
+    from railvbi.analysis.checkpoint import CHECKPOINT_DIR
+
+    ck = [] if secure is not None else ["--checkpoints", str(Path(out_dir) / CHECKPOINT_DIR)]
+    iface_extra = [*ck, *(["--resume"] if resume else []), *(["--force"] if force else [])]
     cmds = [
         (
             "interface",
@@ -478,11 +581,12 @@ def run_embedded(
                 overrides,
                 run_id,
                 endpoint,
-                ["--out", str(out_dir), *timeouts, "--progress", "--checked"],
+                ["--out", str(out_dir), *timeouts, "--progress", "--checked", *iface_extra],
                 ids.get("interface"),
             ),
         )
     ]
+    timeouts = [*timeouts, *ck]  # the participants write their parts there
     cmds.append(
         (
             "bridge",

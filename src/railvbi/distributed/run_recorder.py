@@ -45,6 +45,7 @@ class RunRecorder:
         overrides,
         security: str = "none",
         compression: str = "none",
+        extra_metadata: dict[str, str] | None = None,
     ):
         from railvbi.analysis.environment import numerics_environment
         from railvbi.distributed.recording.writer import Recorder
@@ -62,6 +63,7 @@ class RunRecorder:
             # none, or the authentication of railvbi.distributed.certs: tls, password, both
             "security": security,
             **numerics_environment(),  # env.python, env.numpy, ... (railvbi.analysis.environment)
+            **(extra_metadata or {}),  # a resumed run: resumed_from_step
         }
         attachments = {"scenario.toml": scenario_text.encode()}
         irr = scenario.irregularity
@@ -74,6 +76,26 @@ class RunRecorder:
         self.failed: RecordingError | None = None  # set when a write failed
         self._batch: list[tuple[str, bytes, int, int]] = []  # the current step's messages
         self._schemas: dict[str, str] = {}  # key -> schema name, registered on first use
+
+    def copy(self, path: Path, through_step: int) -> tuple[int, int]:
+        """Write the records of an interrupted session's log ``path`` (finalized or not) up to
+        step ``through_step`` (by their log times), as they were: the first part of a resumed
+        run's log. Returns (records copied, the last step they reach)."""
+        from railvbi.distributed.recording.reader import read_run
+
+        log = read_run(path)
+        batch = []
+        last = -1
+        for m in log.messages:
+            step = int(round(m.log_time_ns / (self.dt * 1e9)))
+            if step <= through_step:
+                batch.append((m.topic, m.payload, step, m.publish_time_ns))
+                last = max(last, step)
+        try:
+            self.recorder.write_step(self._messages(batch))
+        except OSError as exc:
+            raise self._failure(exc) from None
+        return len(batch), last
 
     def record(self, key: str, payload: bytes, step: int) -> None:
         """Add one message to the current step's batch (its channel is registered on first use)."""
