@@ -133,3 +133,74 @@ def test_a_participants_changed_part_is_refused_before_anyone_steps(tmp_path):
         run_in_memory(
             sc, timeouts=Timeouts(join=2.0, step=2.0), checkpoints=Options(tmp_path, resume=True)
         )
+
+
+def _interrupted_distributed(tmp_path, at=90, every=40):
+    sc = load_scenario(SCENARIOS / "ice3-train-two-span-psd.toml", ["run.duration=0.2"])
+    with pytest.raises(Stop):
+        run_in_memory(
+            sc,
+            timeouts=TIMEOUTS,
+            interface_hook=_stop_at(at),
+            checkpoints=Options(tmp_path, policy=Policy(every=every, seconds=0), durable=False),
+        )
+
+
+def _folder_bytes(out) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    "spoil,words",
+    [
+        ("tamper", ["bridge-000000080.npz", "changed since it was written"]),
+        ("delete", ["vehicle2-000000080.npz", "missing", "participant vehicle2"]),
+        ("run-id", ["--run-id other", "is of run inmemory"]),
+    ],
+)
+def test_zenoh_resume_of_a_bad_checkpoint_is_refused_before_any_process_starts(
+    tmp_path, capsys, spoil, words
+):
+    """`railvbi run --transport zenoh --resume`: a participant's part changed or missing, or
+    another run id asked for: exit 2, one line naming it, the folder as it was (the launcher
+    verifies the checkpoint before it starts anything)."""
+    from railvbi.cli import main
+
+    _interrupted_distributed(tmp_path)
+    parts = tmp_path / "checkpoints" / "parts"
+    extra = []
+    if spoil == "tamper":
+        p = parts / "bridge-000000080.npz"
+        b = bytearray(p.read_bytes())
+        b[-10] ^= 1
+        p.write_bytes(bytes(b))
+    elif spoil == "delete":
+        (parts / "vehicle2-000000080.npz").unlink()
+    else:
+        extra = ["--run-id", "other"]
+    before = _folder_bytes(tmp_path)
+    capsys.readouterr()
+    scenario = str(SCENARIOS / "ice3-train-two-span-psd.toml")
+    code = main(
+        ["run", scenario, "--out", str(tmp_path), "--set", "run.duration=0.2"]
+        + ["--transport", "zenoh", "--resume", *extra]
+    )
+    err = capsys.readouterr().err
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and all(w in lines[0] for w in words), err
+    assert _folder_bytes(tmp_path) == before
+
+
+def test_zenoh_resume_with_secure_is_refused(tmp_path, capsys):
+    """Checkpoints are not available in a secure run yet: --resume --secure exit 2, one line."""
+    from railvbi.cli import main
+
+    _interrupted_distributed(tmp_path)
+    scenario = str(SCENARIOS / "ice3-train-two-span-psd.toml")
+    code = main(
+        ["run", scenario, "--out", str(tmp_path), "--set", "run.duration=0.2", "--transport"]
+        + ["zenoh", "--resume", "--secure", str(tmp_path / "certs")]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and "not available with --secure" in err, err
