@@ -158,3 +158,60 @@ def test_interface_killed_then_resume_is_byte_identical_and_the_log_replays(tmp_
 
     with log.open("rb") as fh:
         assert sum(1 for _ in make_reader(fh).iter_messages()) == len(read_run(log).messages)
+
+
+def test_recover_brings_the_run_back_after_a_lost_vehicle_and_stops_resumable_past_n(tmp_path):
+    """`--recover 1`: vehicle0 killed (SIGKILL) after the checkpoint of step 800: the launcher
+    starts the run again from its last checkpoint and it goes on (at most checkpoint_every steps
+    recomputed); the bridge then killed after step 1800: a second failure is past N, the run ends
+    (exit 1, named, the checkpoint kept); `--resume` finishes it. The histories and the summary
+    (timings aside) are the uninterrupted run's bytes."""
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    done = _run(ref, "--run-id", "recover22")
+    assert done.returncode == 0, done.stderr[-2000:]
+    proc = subprocess.Popen(
+        [*CLI, "run", SCENARIO, "--out", str(out), *SET, "--transport", "zenoh"]
+        + ["--run-id", "recover22", "--recover", "1"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    seen: set[int] = set()
+    plan = [(800, "service vehicle"), (1800, "service bridge")]
+    try:
+        deadline = time.monotonic() + 400
+        while plan and time.monotonic() < deadline and proc.poll() is None:
+            kids = _children(proc.pid)
+            seen.update(kids)
+            steps = [s for s, _ in checkpoint.step_folders(out)]
+            if steps and steps[-1] >= plan[0][0]:
+                victim = [p for p in kids if plan[0][1] in _cmdline(p)]
+                if victim:
+                    os.kill(victim[0], signal.SIGKILL)
+                    plan.pop(0)
+            time.sleep(0.005)
+        _, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=60)
+        for pid in seen:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    assert not plan, f"the run ended before every kill: {err[-2000:]}"
+    assert proc.returncode == 1, err[-3000:]
+    m = re.search(r"recovering \(1 of 1\): the run resumes from the checkpoint of step (\d+)", err)
+    assert m is not None and 800 <= int(m.group(1)) < 1800, err[-3000:]
+    lost = re.search(r"lost participant vehicle0 at step (\d+)", err)
+    assert lost is not None and 0 <= int(lost.group(1)) - int(m.group(1)) <= 50 + 1, err[-3000:]
+    assert "lost participant bridge" in err and "failed 2 times (--recover 1)" in err, err[-3000:]
+    assert checkpoint.step_folders(out)[-1][0] >= 1800
+    resumed = _run(out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert (out / "histories.csv").read_bytes() == (ref / "histories.csv").read_bytes()
+    assert _summary(out) == _summary(ref)
+    log = out / "run.mcap"
+    n = int(read_run(log).metadata["resumed_from_step"])
+    assert _payloads(log, n) == _payloads(ref / "run.mcap", n)

@@ -47,6 +47,14 @@ def add_parser(sub) -> None:
     )
     r.add_argument("--run-id", help="zenoh: run id (default: random)")
     r.add_argument(
+        "--recover",
+        type=int,
+        default=0,
+        metavar="N",
+        help="zenoh: a run that loses a participant is started again from its last complete "
+        "checkpoint, up to N times (default 0: it stops, resumable with --resume)",
+    )
+    r.add_argument(
         "--secure",
         metavar="DIR",
         help="zenoh: the folder of `railvbi certs` for this scenario: a router with access "
@@ -110,13 +118,18 @@ def run(args) -> int:
             strict=args.strict,
             warn=print_warning,
             resume=args.resume,
+            recover=args.recover,
         )
         if status == 0:
             if resumed is not None:
                 sys.stderr.write(f"railvbi: resumed from the checkpoint of step {resumed}\n")
             _finished(args.out, _read_summary(args.out))
         return status
-    given = [o for o, v in (("--secure", args.secure), ("--run-id", args.run_id)) if v]
+    given = [
+        o
+        for o, v in (("--secure", args.secure), ("--run-id", args.run_id), ("--recover", args.recover))
+        if v
+    ]
     given += [
         o
         for o, v, d in (

@@ -521,6 +521,7 @@ def run_embedded(
     strict: bool = False,
     warn: Callable[[str], None] | None = None,
     resume: bool = False,
+    recover: int = 0,
 ) -> int:
     """``railvbi run --transport zenoh``: every participant in its own process on loopback.
 
@@ -535,7 +536,9 @@ def run_embedded(
 
     Open runs write coordinated checkpoints into ``out_dir/checkpoints`` by the scenario's policy
     (docs/guide/checkpoints.md); ``resume`` continues from the last complete one (with its run
-    id), verified here before any process starts.
+    id), verified here before any process starts. ``recover`` N: a run that fails (a lost
+    participant, a killed process, a step timeout) after its first checkpoint is started again
+    from its last complete checkpoint, up to N times; past that it ends as before, resumable.
     """
     from railvbi.analysis.checks import preflight
     from railvbi.analysis.results import check_output_dir
@@ -549,6 +552,10 @@ def run_embedded(
         except ValueError as exc:
             raise ServiceError(f"--run-id: {exc}") from None
     check_output_dir(out_dir)
+    if recover < 0:
+        raise ServiceError(f"--recover {recover}: at least 0 (the times a failed run is recovered)")
+    if recover and secure is not None:
+        raise ServiceError("--recover: not available with --secure yet")
     if resume:
         if secure is not None:
             raise ServiceError("--resume: not available with --secure yet")
@@ -568,47 +575,77 @@ def run_embedded(
         run_id = run_id or new_run_id()
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         ids = {}
-    from railvbi.analysis.checkpoint import CHECKPOINT_DIR
+    from railvbi.analysis.checkpoint import CHECKPOINT_DIR, step_folders
 
     ck = [] if secure is not None else ["--checkpoints", str(Path(out_dir) / CHECKPOINT_DIR)]
-    iface_extra = [*ck, *(["--resume"] if resume else []), *(["--force"] if force else [])]
-    cmds = [
-        (
-            "interface",
-            service_command(
+
+    def commands(resume: bool, endpoint: str) -> list[tuple[str, list[str]]]:
+        iface_extra = [*ck, *(["--resume"] if resume else []), *(["--force"] if force else [])]
+        cmds = [
+            (
                 "interface",
-                scenario_path,
-                overrides,
-                run_id,
-                endpoint,
-                ["--out", str(out_dir), *timeouts, "--progress", "--checked", *iface_extra],
-                ids.get("interface"),
-            ),
-        )
-    ]
-    timeouts = [*timeouts, *ck]  # the participants write their parts there
-    cmds.append(
-        (
-            "bridge",
-            service_command(
-                "bridge", scenario_path, overrides, run_id, endpoint, timeouts, ids.get("bridge")
-            ),
-        )
-    )
-    vehicles = [n for n in ids if n.startswith("vehicle")] or [None] * participant_count(sc)
-    for i, name in enumerate(vehicles):
+                service_command(
+                    "interface",
+                    scenario_path,
+                    overrides,
+                    run_id,
+                    endpoint,
+                    ["--out", str(out_dir), *timeouts, "--progress", "--checked", *iface_extra],
+                    ids.get("interface"),
+                ),
+            )
+        ]
+        others = [*timeouts, *ck]  # the participants write their parts there
         cmds.append(
             (
-                f"vehicle process {i}",
+                "bridge",
                 service_command(
-                    "vehicle", scenario_path, overrides, run_id, endpoint, timeouts, ids.get(name)
+                    "bridge", scenario_path, overrides, run_id, endpoint, others, ids.get("bridge")
                 ),
             )
         )
-    if order_seed is not None:
-        import random
+        vehicles = [n for n in ids if n.startswith("vehicle")] or [None] * participant_count(sc)
+        for i, name in enumerate(vehicles):
+            cmds.append(
+                (
+                    f"vehicle process {i}",
+                    service_command(
+                        "vehicle", scenario_path, overrides, run_id, endpoint, others, ids.get(name)
+                    ),
+                )
+            )
+        if order_seed is not None:
+            import random
 
-        random.Random(order_seed).shuffle(cmds)
+            random.Random(order_seed).shuffle(cmds)
+        return cmds
+
+    say = warn or (lambda text: print(f"railvbi: {text}", file=sys.stderr, flush=True))
+    attempt = 0
+    while True:
+        status = _launch(infra, commands(resume, endpoint), step_timeout)
+        if status in (0, 2, 130) or attempt >= recover:
+            if status == 1 and recover and step_folders(out_dir):
+                say(
+                    f"the run failed {attempt + 1} times (--recover {recover}); its last complete "
+                    "checkpoint stays: `railvbi run ... --transport zenoh --resume` continues it"
+                )
+            return status
+        found = step_folders(out_dir)
+        if not found:
+            say("the run failed before its first checkpoint: nothing to recover from")
+            return status
+        attempt += 1
+        say(
+            f"recovering ({attempt} of {recover}): the run resumes from the checkpoint of step "
+            f"{found[-1][0]}"
+        )
+        resume = True
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+
+
+def _launch(infra, cmds, step_timeout: float) -> int:
+    """Start ``infra`` (a router) and the services ``cmds``, supervise them to the end."""
     procs: list[tuple[str, subprocess.Popen]] = []
     previous = _forward_signals()
     helpers: list[tuple[str, subprocess.Popen]] = []
