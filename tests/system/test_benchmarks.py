@@ -33,6 +33,7 @@ CASES = {
     "bench_hosts.py": "run/floor",
     "bench_large_matrices.py": "peak memory / dense K",
     "bench_checkpoints.py": "checkpointed/plain",
+    "bench_recovery.py": "kill to first step after",
 }
 # shared modules, and the container benchmark (run by tests/system/test_containers.py, which
 # builds the image it needs)

@@ -623,7 +623,10 @@ def run_embedded(
     say = warn or (lambda text: print(f"railvbi: {text}", file=sys.stderr, flush=True))
     attempt = 0
     while True:
-        status = _launch(infra, commands(resume, endpoint), step_timeout)
+        # recovering: once one process failed the others are told at once (ABORT, or the lost
+        # interface's token); what has not ended 2 s later is stopped (a paused process too)
+        grace = RECOVER_GRACE if recover else step_timeout + 5.0
+        status = _launch(infra, commands(resume, endpoint), grace)
         if status in (0, 2, 130) or attempt >= recover:
             if status == 1 and recover and step_folders(out_dir):
                 say(
@@ -644,8 +647,12 @@ def run_embedded(
         endpoint = f"tcp/127.0.0.1:{free_port()}"
 
 
-def _launch(infra, cmds, step_timeout: float) -> int:
-    """Start ``infra`` (a router) and the services ``cmds``, supervise them to the end."""
+RECOVER_GRACE = 2.0  # [s] the others get to end after a failure, with --recover
+
+
+def _launch(infra, cmds, grace: float) -> int:
+    """Start ``infra`` (a router) and the services ``cmds``, supervise them to the end (the
+    others get ``grace`` s to end after one failed)."""
     procs: list[tuple[str, subprocess.Popen]] = []
     previous = _forward_signals()
     helpers: list[tuple[str, subprocess.Popen]] = []
@@ -658,7 +665,7 @@ def _launch(infra, cmds, step_timeout: float) -> int:
             procs.append(
                 (name, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent))
             )
-        return supervise(procs, grace=step_timeout + 5.0, helpers=helpers)
+        return supervise(procs, grace=grace, helpers=helpers)
     except KeyboardInterrupt:
         stop_all(procs, signal.SIGINT)
         return 130
@@ -788,6 +795,8 @@ def stop_all(procs, sig, wait: float = 5.0) -> None:
         if p.poll() is None:
             try:
                 os.kill(p.pid, sig)
+                if sig != signal.SIGKILL:  # a stopped (paused) process acts on it only if continued
+                    os.kill(p.pid, signal.SIGCONT)
             except ProcessLookupError:
                 pass
     deadline = time.monotonic() + wait
