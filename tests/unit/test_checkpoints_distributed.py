@@ -204,3 +204,21 @@ def test_zenoh_resume_with_secure_is_refused(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert code == 2 and "not available with --secure" in err, err
+
+
+@pytest.mark.parametrize(
+    "extra,words",
+    [
+        (["--recover", "1"], "--recover applies only with --transport zenoh"),
+        (["--transport", "zenoh", "--recover", "-1"], "--recover -1: at least 0"),
+        (["--transport", "zenoh", "--recover", "1", "--secure", "certs"], "--recover: not available"),
+    ],
+)
+def test_recover_usage_errors(tmp_path, capsys, extra, words):
+    """--recover: zenoh only, N >= 0, not with --secure yet (exit 2, one line, nothing started)."""
+    from railvbi.cli import main
+
+    scenario = str(SCENARIOS / "yang-yau-sprung-mass.toml")
+    code = main(["run", scenario, "--out", str(tmp_path / "o"), *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and words in err and len(err.strip().splitlines()) == 1, err
