@@ -215,3 +215,65 @@ def test_recover_brings_the_run_back_after_a_lost_vehicle_and_stops_resumable_pa
     log = out / "run.mcap"
     n = int(read_run(log).metadata["resumed_from_step"])
     assert _payloads(log, n) == _payloads(ref / "run.mcap", n)
+
+
+def test_secure_run_resumes_with_its_identities_after_the_interface_is_killed(tmp_path):
+    """`--secure DIR` (a router with access control, every process with its own certificate):
+    the checkpoints are acknowledged on the participants' own keys, the interface killed with
+    SIGKILL after step 600 and `--resume --secure DIR` continues with the same run id and
+    identities: the histories are those of an in-process run of the same scenario."""
+    from railvbi.analysis.run import run_scenario
+    from railvbi.distributed.certs import issue, participant_names
+    from railvbi.scenario.load import load_scenario
+
+    over = ["run.duration=1.5", "run.checkpoint_every=50"]
+    sets = sum((["--set", o] for o in over), [])
+    sc = load_scenario(SCENARIO, over)
+    certs = issue(tmp_path / "certs", "secure-r22", participant_names(sc), scenario_sha256=sc.digest())
+    out = tmp_path / "out"
+    cmd = [
+        *CLI,
+        "run",
+        SCENARIO,
+        "--out",
+        str(out),
+        *sets,
+        "--transport",
+        "zenoh",
+        "--secure",
+        str(certs),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    seen: set[int] = set()
+    killed = False
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            seen.update(_children(proc.pid))
+            steps = [s for s, _ in checkpoint.step_folders(out)]
+            if steps and steps[-1] >= 600:
+                iface = [p for p in _children(proc.pid) if "service interface" in _cmdline(p)]
+                if iface:
+                    os.kill(iface[0], signal.SIGKILL)
+                    killed = True
+                    break
+            time.sleep(0.005)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=60)
+        for pid in seen:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    assert killed, f"the run ended before its interface was killed: {err[-2000:]}"
+    resumed = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resumed from the checkpoint of step" in resumed.stderr
+    from railvbi.analysis.history import read_histories
+
+    _, data = read_histories(out / "histories.csv")
+    assert data.tobytes() == run_scenario(sc).data.tobytes()
+    assert json.loads((out / "summary.json").read_text())["run_id"] == "secure-r22"

@@ -124,15 +124,19 @@ def test_access_control_lets_each_role_publish_only_its_own_keys():
     for name in NAMES[2:]:
         slot = int(name[len("vehicle") :])
         assert _allowed(acl, name, "put", k.vehicle_data(slot))
+        assert _allowed(acl, name, "put", k.vehicle_checkpoint(slot))
         assert _allowed(acl, name, "put", k.join(name))
         assert _allowed(acl, name, "liveliness_token", k.alive(name))
         others = [k.vehicle_data(s) for s in range(4) if s != slot]
+        others += [k.vehicle_checkpoint(s) for s in range(4) if s != slot] + [k.bridge_checkpoint]
         others += [k.join("vehicle"), k.join("bridge"), k.join(f"vehicle{(slot + 1) % 4}")]
         for key in protected + others:
             assert not _allowed(acl, name, "put", key), (name, key)
         assert not _allowed(acl, name, "liveliness_token", k.alive("interface"))
         assert not _allowed(acl, name, "liveliness_token", k.alive("vehicle9"))
     assert _allowed(acl, "bridge", "put", k.bridge_data)
+    assert _allowed(acl, "bridge", "put", k.bridge_checkpoint)
+    assert not _allowed(acl, "bridge", "put", k.checkpoint)  # the interface's orders
     assert not _allowed(acl, "bridge", "put", k.solution)
     for key in (k.solution, k.control, k.start, k.join_reply):
         assert _allowed(acl, "interface", "put", key)

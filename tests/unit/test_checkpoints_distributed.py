@@ -192,30 +192,15 @@ def test_zenoh_resume_of_a_bad_checkpoint_is_refused_before_any_process_starts(
     assert _folder_bytes(tmp_path) == before
 
 
-def test_zenoh_resume_with_secure_is_refused(tmp_path, capsys):
-    """Checkpoints are not available in a secure run yet: --resume --secure exit 2, one line."""
-    from railvbi.cli import main
-
-    _interrupted_distributed(tmp_path)
-    scenario = str(SCENARIOS / "ice3-train-two-span-psd.toml")
-    code = main(
-        ["run", scenario, "--out", str(tmp_path), "--set", "run.duration=0.2", "--transport"]
-        + ["zenoh", "--resume", "--secure", str(tmp_path / "certs")]
-    )
-    err = capsys.readouterr().err
-    assert code == 2 and "not available with --secure" in err, err
-
-
 @pytest.mark.parametrize(
     "extra,words",
     [
         (["--recover", "1"], "--recover applies only with --transport zenoh"),
         (["--transport", "zenoh", "--recover", "-1"], "--recover -1: at least 0"),
-        (["--transport", "zenoh", "--recover", "1", "--secure", "certs"], "--recover: not available"),
     ],
 )
 def test_recover_usage_errors(tmp_path, capsys, extra, words):
-    """--recover: zenoh only, N >= 0, not with --secure yet (exit 2, one line, nothing started)."""
+    """--recover: zenoh only, N >= 0 (exit 2, one line, nothing started)."""
     from railvbi.cli import main
 
     scenario = str(SCENARIOS / "yang-yau-sprung-mass.toml")

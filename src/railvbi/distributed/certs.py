@@ -29,13 +29,13 @@ Authentication (``auth``):
 - ``"both"``: both; the access control then requires both to name the participant.
 
 Access control (``router/access.json``, Zenoh's ``access_control``; default deny): each
-participant may publish only its own keys (:class:`railvbi.distributed.messages.Keys`): the interface
-everything under ``interface/``; the bridge ``bridge/data`` and ``join/bridge``; vehicle k
-``vehicle/k/data`` and ``join/vehicle<k>``; each its own liveliness token ``alive/<name>``;
-and subscribe only to what it needs (a publisher is also told which subscriptions of the run
-exist: Zenoh publishers send only when they know of one). Nobody may publish ``bridge/data``,
-``interface/solution`` or ``interface/control`` but their owner. The router refuses anything
-else without telling the sender.
+participant may publish only its own keys (:class:`railvbi.distributed.messages.Keys`): the
+interface everything under ``interface/``; the bridge ``bridge/data``, ``bridge/checkpoint`` and
+``join/bridge``; vehicle k ``vehicle/k/data``, ``vehicle/k/checkpoint`` and ``join/vehicle<k>``;
+each its own liveliness token ``alive/<name>``; and subscribe only to what it needs (a publisher
+is also told which subscriptions of the run exist: Zenoh publishers send only when they know of
+one). Nobody may publish ``bridge/data``, ``interface/solution`` or ``interface/control`` but
+their owner. The router refuses anything else without telling the sender.
 
 The certificates are ECDSA P-256 / SHA-256, made with the ``cryptography`` library; a CA with
 ``pathLenConstraint = 0``, end-entity certificates with ``clientAuth`` (the router's also
@@ -322,7 +322,7 @@ def _rule(rule_id: str, messages: list[str], keys: list[str], flow: str) -> dict
 def access_control(run_id: str, names: list[str], auth: str = "tls") -> dict:
     """Zenoh's ``access_control`` for the router of a run (default deny; module docstring)."""
     k = Keys(run_id)
-    to_participants = [k.join_reply, k.start, k.solution, k.control]
+    to_participants = [k.join_reply, k.start, k.solution, k.control, k.checkpoint]
     rules: list[dict] = []
     subjects: list[dict] = []
     policies: list[dict] = []
@@ -331,13 +331,18 @@ def access_control(run_id: str, names: list[str], auth: str = "tls") -> dict:
         if role == "interface":
             put = [f"railvbi/{run_id}/interface/**"]
             sub = [k.join_all, k.vehicle_data_all, k.bridge_data]
+            sub += [k.vehicle_checkpoint_all, k.bridge_checkpoint]  # CheckpointAck
             watch = [k.alive_all]
             token = [k.alive("interface")]
         elif role == OBSERVER:
             put, sub, watch, token = [], [k.everything], [k.alive_all], []
         else:
-            own = k.bridge_data if role == "bridge" else k.vehicle_data(int(name[len("vehicle") :]))
-            put = [own, k.join(name)]
+            if role == "bridge":
+                own = [k.bridge_data, k.bridge_checkpoint]
+            else:
+                slot = int(name[len("vehicle") :])
+                own = [k.vehicle_data(slot), k.vehicle_checkpoint(slot)]
+            put = [*own, k.join(name)]
             sub, watch, token = to_participants, [k.alive("interface")], [k.alive(name)]
         ids: list[str] = []
 

@@ -443,8 +443,6 @@ def check_service_args(args) -> None:
         raise ServiceError("--resume: service interface with --checkpoints only")
     if checkpoints and args.role == "router":
         raise ServiceError("service router takes no --checkpoints")
-    if checkpoints and getattr(args, "secure", None):
-        raise ServiceError("--checkpoints: not available in a secure run yet")
     if checkpoints and args.role == "interface":
         from railvbi.analysis.checkpoint import CHECKPOINT_DIR
 
@@ -554,11 +552,7 @@ def run_embedded(
     check_output_dir(out_dir)
     if recover < 0:
         raise ServiceError(f"--recover {recover}: at least 0 (the times a failed run is recovered)")
-    if recover and secure is not None:
-        raise ServiceError("--recover: not available with --secure yet")
     if resume:
-        if secure is not None:
-            raise ServiceError("--resume: not available with --secure yet")
         saved_id = checkpoint_run_id(out_dir)
         if run_id is not None and run_id != saved_id:
             raise ServiceError(f"--run-id {run_id}: the checkpoint in {out_dir} is of run {saved_id}")
@@ -577,7 +571,7 @@ def run_embedded(
         ids = {}
     from railvbi.analysis.checkpoint import CHECKPOINT_DIR, step_folders
 
-    ck = [] if secure is not None else ["--checkpoints", str(Path(out_dir) / CHECKPOINT_DIR)]
+    ck = ["--checkpoints", str(Path(out_dir) / CHECKPOINT_DIR)]
 
     def commands(resume: bool, endpoint: str) -> list[tuple[str, list[str]]]:
         iface_extra = [*ck, *(["--resume"] if resume else []), *(["--force"] if force else [])]
