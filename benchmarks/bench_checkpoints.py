@@ -24,6 +24,7 @@ Usage
 -----
     python benchmarks/bench_checkpoints.py                # full run, 3 repeats
     python benchmarks/bench_checkpoints.py --quick        # 0.3 s simulated, 1 repeat
+    python benchmarks/bench_checkpoints.py --zenoh        # also over Zenoh (about a minute more)
 """
 
 from __future__ import annotations
@@ -50,10 +51,57 @@ class Stop(Exception):
     """An interruption."""
 
 
+def zenoh_costs(every: int, duration: float | None) -> dict:
+    """The arch example over Zenoh (``railvbi run --transport zenoh``, a checkpoint every
+    ``every`` steps): per checkpoint, the time from the Solution of its step to the next one (the
+    step with the SAVE, every participant's part, the acknowledgements, the manifest and the
+    COMPLETE) against the median step, from the publish times in run.mcap."""
+    import subprocess
+
+    from railvbi.distributed.messages import decode
+    from railvbi.distributed.recording.reader import read_run
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "railvbi.cli", "run", str(SCENARIO), "--out", tmp]
+        cmd += ["--transport", "zenoh", "--set", f"run.checkpoint_every={every}"]
+        if duration is not None:
+            cmd += ["--set", f"run.duration={duration}"]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+        if done.returncode != 0:
+            raise SystemExit(done.stderr[-2000:])
+        log = read_run(Path(tmp) / "run.mcap")
+    sol: dict[int, int] = {}
+    saves: list[int] = []
+    for m in log.messages:
+        if m.topic.endswith("/interface/solution"):
+            sol[decode(m.schema_name, m.payload).step] = m.publish_time_ns
+        elif m.topic.endswith("/interface/checkpoint"):
+            msg = decode(m.schema_name, m.payload)
+            if int(msg.kind) == 0:  # SAVE
+                saves.append(msg.step)
+    steps = sorted(sol)
+    dts = [(sol[s + 1] - sol[s]) / 1e9 for s in steps[:-1]]
+    median = statistics.median(dts)
+    extra = [(sol[s + 1] - sol[s]) / 1e9 - median for s in saves if s + 1 in sol]
+    total = (sol[steps[-1]] - sol[steps[0]]) / 1e9
+    return {
+        "steps": len(steps),
+        "median_step_s": median,
+        "checkpoints": len(extra),
+        "extra_per_checkpoint_s": extra,
+        "time_loop_s": total,
+    }
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     add_common_arguments(p, "0.3 s simulated, 1 repeat", repeats=3)
     p.add_argument("--every", type=int, default=500, help="steps between checkpoints (default 500)")
+    p.add_argument(
+        "--zenoh",
+        action="store_true",
+        help="also the arch example over Zenoh (ten processes; about a minute on 2 cores)",
+    )
     args = p.parse_args(argv)
     over = ["run.duration=0.3"] if args.quick else []
     every = 100 if args.quick else args.every
@@ -132,9 +180,22 @@ def main(argv=None) -> int:
         f"{res.summary['setup_time_s']:.2f} s vs fresh {ref.summary['setup_time_s']:.2f} s; "
         f"resumed from step {opts.resumed_from}; byte-identical histories: {same}"
     )
+    zen = None
+    if args.zenoh:
+        zen = zenoh_costs(every, 0.3 if args.quick else None)
+        ex = zen["extra_per_checkpoint_s"]
+        print(
+            f"  zenoh: {zen['checkpoints']} checkpoints in {zen['steps']} steps; median step "
+            f"{zen['median_step_s'] * 1e3:.1f} ms; a checkpoint step takes "
+            f"{statistics.median(ex) * 1e3:.0f} ms more (min {min(ex) * 1e3:.0f}, max "
+            f"{max(ex) * 1e3:.0f}): {100 * sum(ex) / zen['time_loop_s']:.2f} % of the time loop "
+            f"every {every} steps, {100 * statistics.median(ex) / checkpoint.DEFAULT_SECONDS:.3f} % "
+            "at the default interval"
+        )
     write_json(
         args.json,
         {
+            "zenoh": zen,
             "environment": environment(),
             "steps": n,
             "every": every,
