@@ -33,6 +33,12 @@ def add_parser(sub) -> None:
     )
     add_check_arguments(r)
     r.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last complete checkpoint (run.checkpoint_every, "
+        "run.checkpoint_seconds); --force: also one of another version or numerical environment",
+    )
+    r.add_argument(
         "--transport",
         choices=("inproc", "zenoh"),
         default="inproc",
@@ -40,6 +46,14 @@ def add_parser(sub) -> None:
         "vehicle, the bridge and the interface on loopback, plus DIR/run.mcap",
     )
     r.add_argument("--run-id", help="zenoh: run id (default: random)")
+    r.add_argument(
+        "--recover",
+        type=int,
+        default=0,
+        metavar="N",
+        help="zenoh: a run that loses a participant is started again from its last complete "
+        "checkpoint, up to N times (default 0: it stops, resumable with --resume)",
+    )
     r.add_argument(
         "--secure",
         metavar="DIR",
@@ -81,8 +95,16 @@ def run(args) -> int:
 
         interaction.check_applicable(sc)
         interaction.require_compiled()
+    if args.resume and args.engine != "step":
+        raise InputError(f"--resume continues a run of the step engine (got --engine {args.engine})")
     if args.transport == "zenoh":  # the launcher runs the same checks, before it starts anything
         from railvbi.distributed.launch import run_embedded
+
+        resumed = None
+        if args.resume:
+            from railvbi.analysis.checkpoint import STEP_PREFIX, last_checkpoint_folder
+
+            resumed = int(last_checkpoint_folder(args.out).name[len(STEP_PREFIX) :])
 
         status = run_embedded(
             args.scenario,
@@ -95,11 +117,19 @@ def run(args) -> int:
             force=args.force,
             strict=args.strict,
             warn=print_warning,
+            resume=args.resume,
+            recover=args.recover,
         )
         if status == 0:
+            if resumed is not None:
+                sys.stderr.write(f"railvbi: resumed from the checkpoint of step {resumed}\n")
             _finished(args.out, _read_summary(args.out))
         return status
-    given = [o for o, v in (("--secure", args.secure), ("--run-id", args.run_id)) if v]
+    given = [
+        o
+        for o, v in (("--secure", args.secure), ("--run-id", args.run_id), ("--recover", args.recover))
+        if v
+    ]
     given += [
         o
         for o, v, d in (
@@ -112,12 +142,33 @@ def run(args) -> int:
         verb = "applies" if len(given) == 1 else "apply"
         raise InputError(f"{', '.join(given)} {verb} only with --transport zenoh")
     check_output_dir(args.out)
+    if args.resume:  # before the checks and the models: a folder with nothing to resume is named now
+        from railvbi.analysis.checkpoint import last_checkpoint_folder
+
+        last_checkpoint_folder(args.out)
     preflight(sc, force=args.force, strict=args.strict, warn=print_warning, out_dir=args.out)
     if args.engine == "fast":
         result = fast_run.run(sc)
-    else:
-        result = run_scenario(sc, solver, Progress(f"{Path(args.scenario).name} ({solver})"))
+        write_results(args.out, result, scenario=sc)
+        _finished(args.out, result.summary)
+        return 0
+    from railvbi.analysis.checkpoint import Options
+
+    cps = Options(Path(args.out), resume=args.resume, force=args.force, on_interrupt=True)
+    progress = Progress(f"{Path(args.scenario).name} ({solver})")
+    try:
+        result = run_scenario(sc, solver, progress, checkpoints=cps)
+    except KeyboardInterrupt:
+        if cps.writer is not None and cps.writer.last_step:
+            sys.stderr.write(
+                f"railvbi: checkpoint of step {cps.writer.last_step} in {cps.writer.root}; "
+                "--resume continues the run\n"
+            )
+        raise
     write_results(args.out, result, scenario=sc)
+    cps.finish()
+    if cps.resumed_from is not None:
+        sys.stderr.write(f"railvbi: resumed from the checkpoint of step {cps.resumed_from}\n")
     _finished(args.out, result.summary)
     return 0
 

@@ -57,6 +57,10 @@ class RecordedVehicle(Participant):
     def data_key(self) -> str:
         return self.keys.vehicle_data(self.slot)
 
+    @property
+    def ack_key(self) -> str:
+        return self.keys.vehicle_checkpoint(self.slot)
+
     def _recorded(self, step: int) -> bytes:
         try:
             return self.payloads[step]
@@ -84,6 +88,7 @@ def run_in_memory(
     bus: InMemoryBus | None = None,
     participants_hook=None,
     recorded: dict[int, dict[int, bytes]] | None = None,
+    checkpoints=None,
 ) -> RunResult:
     """Run ``scenario`` with the interface in this thread and every participant in its own.
 
@@ -94,14 +99,21 @@ def run_in_memory(
     sessions to it). ``recorded``: per external vehicle slot (``kind = "external"``), its
     recorded messages by step, played back by a :class:`RecordedVehicle` (a run with external
     vehicles needs them: nothing here can integrate those vehicles). Participant errors are
-    re-raised.
+    re-raised. ``checkpoints`` (:class:`railvbi.analysis.checkpoint.Options`): coordinated
+    checkpoints into its folder, or the resumption of the last one there
+    (docs/guide/checkpoints.md).
     """
+    from railvbi.analysis.checkpoint import CHECKPOINT_DIR
+
+    folder = None if checkpoints is None else checkpoints.out_dir / CHECKPOINT_DIR
     bus = bus or InMemoryBus()
     n = participant_count(scenario)
     slots = list(requested_slots) if requested_slots is not None else [-1] * n
     if len(slots) != n:
         raise ValueError(f"requested_slots: {len(slots)} values for {n} vehicle processes")
-    nodes: list[Participant] = [BridgeNode(bus.session(), scenario, run_id, timeouts=timeouts)]
+    nodes: list[Participant] = [
+        BridgeNode(bus.session(), scenario, run_id, timeouts=timeouts, checkpoints=folder)
+    ]
     external = scenario.external_slots
     if external:
         from railvbi.analysis.run import refuse_external
@@ -112,7 +124,10 @@ def run_in_memory(
         nodes += [
             RecordedVehicle(bus.session(), scenario, run_id, k, recorded[k], timeouts) for k in external
         ]
-    nodes += [VehicleNode(bus.session(), scenario, run_id, slot, timeouts) for slot in slots]
+    nodes += [
+        VehicleNode(bus.session(), scenario, run_id, slot, timeouts, checkpoints=folder)
+        for slot in slots
+    ]
     if shuffle_seed is not None:
         random.Random(shuffle_seed).shuffle(nodes)
     if participants_hook is not None:
@@ -152,7 +167,7 @@ def run_in_memory(
         for th in later:
             th.start()
     iface_transport = bus.session()
-    iface = InterfaceNode(iface_transport, scenario, run_id, recorder, timeouts)
+    iface = InterfaceNode(iface_transport, scenario, run_id, recorder, timeouts, checkpoints=checkpoints)
     if interface_hook is not None:
         interface_hook(iface)
     try:

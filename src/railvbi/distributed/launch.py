@@ -240,9 +240,20 @@ def _participants(args, sc, run_id, transport, log, identity=None) -> int:
     from railvbi.distributed.vehicle_node import VehicleNode
 
     secure = identity is not None
+    folder = getattr(args, "checkpoints", None)
     nodes: list[Participant]
     if args.role == "bridge":
-        nodes = [BridgeNode(transport, sc, run_id, timeouts=_timeouts(args), log=log, secure=secure)]
+        nodes = [
+            BridgeNode(
+                transport,
+                sc,
+                run_id,
+                timeouts=_timeouts(args),
+                log=log,
+                secure=secure,
+                checkpoints=folder,
+            )
+        ]
     else:
         count = args.count
         if secure:
@@ -250,7 +261,9 @@ def _participants(args, sc, run_id, transport, log, identity=None) -> int:
         else:
             slots = [args.slot + i if args.slot >= 0 else -1 for i in range(count)]
         nodes = [
-            VehicleNode(transport, sc, run_id, slot, _timeouts(args), log, secure=secure)
+            VehicleNode(
+                transport, sc, run_id, slot, _timeouts(args), log, secure=secure, checkpoints=folder
+            )
             for slot in slots
         ]
     if len(nodes) == 1:
@@ -282,8 +295,18 @@ def _interface(args, sc, run_id, transport, log, identity=None) -> int:
     from railvbi.distributed.run_recorder import RunRecorder
 
     out = Path(args.out)
+    ck_opts, resumed = None, None
+    if getattr(args, "checkpoints", None):
+        from railvbi.analysis.checkpoint import Options
+
+        ck_opts = Options(out, resume=args.resume, force=getattr(args, "force", False))
+        if args.resume:  # verified before anything is written (exit 2, nothing changed)
+            resumed = resumable_checkpoint(sc, out, run_id, ck_opts.force)
     try:
         out.mkdir(parents=True, exist_ok=True)
+        interrupted = out / ".run.mcap.interrupted"
+        if resumed is not None and (out / "run.mcap").exists():
+            os.replace(out / "run.mcap", interrupted)
         recorder = RunRecorder(
             out / "run.mcap",
             sc,
@@ -291,14 +314,30 @@ def _interface(args, sc, run_id, transport, log, identity=None) -> int:
             Path(args.scenario).read_text(),
             args.set or (),
             security=identity.auth if identity is not None else "none",
+            extra_metadata=None if resumed is None else {"resumed_from_step": str(resumed)},
         )
+        if resumed is not None and interrupted.exists():  # the log up to the checkpoint
+            _copied, last = recorder.copy(interrupted, resumed)
+            if last < resumed:
+                log(f"[interface] the interrupted log reaches step {last} only, not {resumed}")
+            interrupted.unlink()
+        elif resumed is not None:
+            log(f"[interface] no run.mcap of the interrupted run: the log starts at step {resumed}")
     except OSError as exc:
         raise ServiceError(f"--out {out}: cannot write there: {exc}") from None
     progress = (
         None if args.quiet and not args.progress else Progress(f"{Path(args.scenario).name} (zenoh)")
     )
     node = InterfaceNode(
-        transport, sc, run_id, recorder, _timeouts(args), progress, log, secure=identity is not None
+        transport,
+        sc,
+        run_id,
+        recorder,
+        _timeouts(args),
+        progress,
+        log,
+        secure=identity is not None,
+        checkpoints=ck_opts,
     )
 
     def on_signal(signum, frame):  # acted on by the node between waits, never inside a write
@@ -320,6 +359,38 @@ def _interface(args, sc, run_id, transport, log, identity=None) -> int:
         raise
     recorder.close()  # RecordingError (exit 1, one line) if run.mcap cannot be finalized
     return 0
+
+
+def resumable_checkpoint(sc, out, run_id: str | None, force: bool) -> int:
+    """The step of the last complete checkpoint of the distributed run in ``out``, verified
+    (every part, the scenario, version, environment; ``run_id`` if given): CheckpointError (exit
+    2) otherwise."""
+    from railvbi.analysis import checkpoint as ck
+
+    train = sc.build_train()
+    names = [f"vehicle{k}" for k, v in enumerate(train.vehicles) if v.model.is_constrained]
+    ident = ck.identity(sc, "llm", sc.n_steps(train))
+    cp = ck.load(out, ident, [*names, "bridge", "interface"], force)
+    if run_id is not None and cp.manifest.get("run_id") != run_id:
+        raise ck.CheckpointError(
+            f"{cp.folder / 'manifest.json'}: a checkpoint of run {cp.manifest.get('run_id')!r}, "
+            f"not of run {run_id!r}"
+        )
+    return cp.step
+
+
+def checkpoint_run_id(out) -> str:
+    """The run id of the last complete checkpoint in ``out`` (a resumed run keeps it)."""
+    from railvbi.analysis import checkpoint as ck
+
+    mpath = ck.last_checkpoint_folder(out) / "manifest.json"
+    try:
+        run_id = json.loads(mpath.read_text()).get("run_id")
+    except (OSError, ValueError, AttributeError):
+        run_id = None
+    if not isinstance(run_id, str):
+        raise ck.CheckpointError(f"{mpath}: no run id (not a checkpoint of a distributed run)")
+    return run_id
 
 
 ROUTER_MAX_MESSAGE = 64 << 20  # [bytes] an open router's max_message_size (Zenoh's own: 1 GiB)
@@ -367,6 +438,19 @@ def check_service_args(args) -> None:
         raise ServiceError(f"service {args.role} needs --scenario")
     if args.role == "interface" and not args.out:
         raise ServiceError("service interface needs --out")
+    checkpoints = getattr(args, "checkpoints", None)
+    if getattr(args, "resume", False) and (args.role != "interface" or not checkpoints):
+        raise ServiceError("--resume: service interface with --checkpoints only")
+    if checkpoints and args.role == "router":
+        raise ServiceError("service router takes no --checkpoints")
+    if checkpoints and args.role == "interface":
+        from railvbi.analysis.checkpoint import CHECKPOINT_DIR
+
+        if Path(checkpoints).resolve() != (Path(args.out) / CHECKPOINT_DIR).resolve():
+            raise ServiceError(
+                f"--checkpoints {checkpoints}: the interface's is --out/{CHECKPOINT_DIR} "
+                f"({Path(args.out) / CHECKPOINT_DIR})"
+            )
     for name in ("join_timeout", "step_timeout"):
         if not getattr(args, name) > 0:
             raise ServiceError(f"--{name.replace('_', '-')} must be > 0")
@@ -434,6 +518,8 @@ def run_embedded(
     force: bool = False,
     strict: bool = False,
     warn: Callable[[str], None] | None = None,
+    resume: bool = False,
+    recover: int = 0,
 ) -> int:
     """``railvbi run --transport zenoh``: every participant in its own process on loopback.
 
@@ -445,6 +531,12 @@ def run_embedded(
     The checks before a run (:func:`railvbi.analysis.checks.preflight`: plausibility, ``strict``, the
     work estimate, ``force``; the output folder) run here, once, before any process starts.
     Returns the exit status (that of the interface, or of the first participant that failed).
+
+    Open runs write coordinated checkpoints into ``out_dir/checkpoints`` by the scenario's policy
+    (docs/guide/checkpoints.md); ``resume`` continues from the last complete one (with its run
+    id), verified here before any process starts. ``recover`` N: a run that fails (a lost
+    participant, a killed process, a step timeout) after its first checkpoint is started again
+    from its last complete checkpoint, up to N times; past that it ends as before, resumable.
     """
     from railvbi.analysis.checks import preflight
     from railvbi.analysis.results import check_output_dir
@@ -458,6 +550,14 @@ def run_embedded(
         except ValueError as exc:
             raise ServiceError(f"--run-id: {exc}") from None
     check_output_dir(out_dir)
+    if recover < 0:
+        raise ServiceError(f"--recover {recover}: at least 0 (the times a failed run is recovered)")
+    if resume:
+        saved_id = checkpoint_run_id(out_dir)
+        if run_id is not None and run_id != saved_id:
+            raise ServiceError(f"--run-id {run_id}: the checkpoint in {out_dir} is of run {saved_id}")
+        run_id = saved_id
+        resumable_checkpoint(sc, out_dir, run_id, force)
     preflight(sc, force=force, strict=strict, warn=warn or warning_log(), out_dir=out_dir)
     check_models(sc)  # as the in-process run does before its first step
     timeouts = ["--join-timeout", str(join_timeout), "--step-timeout", str(step_timeout), "--quiet"]
@@ -469,46 +569,100 @@ def run_embedded(
         run_id = run_id or new_run_id()
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         ids = {}
-    cmds = [
-        (
-            "interface",
-            service_command(
-                "interface",
-                scenario_path,
-                overrides,
-                run_id,
-                endpoint,
-                ["--out", str(out_dir), *timeouts, "--progress", "--checked"],
-                ids.get("interface"),
-            ),
-        )
-    ]
-    cmds.append(
-        (
-            "bridge",
-            service_command(
-                "bridge", scenario_path, overrides, run_id, endpoint, timeouts, ids.get("bridge")
-            ),
-        )
-    )
+    from railvbi.analysis.checkpoint import CHECKPOINT_DIR, step_folders
+
+    ck = ["--checkpoints", str(Path(out_dir) / CHECKPOINT_DIR)]
+
     # railvbi starts the others and waits for the external ones (their slots go to them only)
     external = [f"vehicle{k}" for k in sc.external_slots]
-    vehicles = [n for n in ids if n.startswith("vehicle") and n not in external] or [
-        None
-    ] * participant_count(sc)
-    for i, name in enumerate(vehicles):
+
+    def notices(endpoint: str) -> list[str]:
+        lines = []
+        for name in external:
+            where = f", its identity {ids[name]}" if name in ids else ""
+            lines.append(
+                f"railvbi: waiting up to {join_timeout:g} s for the external {name}: start it with "
+                f"run id {run_id}, slot {name[len('vehicle') :]}, connecting to {endpoint}{where}"
+            )
+        return lines
+
+    def commands(resume: bool, endpoint: str) -> list[tuple[str, list[str]]]:
+        iface_extra = [*ck, *(["--resume"] if resume else []), *(["--force"] if force else [])]
+        cmds = [
+            (
+                "interface",
+                service_command(
+                    "interface",
+                    scenario_path,
+                    overrides,
+                    run_id,
+                    endpoint,
+                    ["--out", str(out_dir), *timeouts, "--progress", "--checked", *iface_extra],
+                    ids.get("interface"),
+                ),
+            )
+        ]
+        others = [*timeouts, *ck]  # the participants write their parts there
         cmds.append(
             (
-                f"vehicle process {i}",
+                "bridge",
                 service_command(
-                    "vehicle", scenario_path, overrides, run_id, endpoint, timeouts, ids.get(name)
+                    "bridge", scenario_path, overrides, run_id, endpoint, others, ids.get("bridge")
                 ),
             )
         )
-    if order_seed is not None:
-        import random
+        vehicles = [n for n in ids if n.startswith("vehicle") and n not in external] or [
+            None
+        ] * participant_count(sc)
+        for i, name in enumerate(vehicles):
+            cmds.append(
+                (
+                    f"vehicle process {i}",
+                    service_command(
+                        "vehicle", scenario_path, overrides, run_id, endpoint, others, ids.get(name)
+                    ),
+                )
+            )
+        if order_seed is not None:
+            import random
 
-        random.Random(order_seed).shuffle(cmds)
+            random.Random(order_seed).shuffle(cmds)
+        return cmds
+
+    say = warn or (lambda text: print(f"railvbi: {text}", file=sys.stderr, flush=True))
+    attempt = 0
+    while True:
+        # recovering: once one process failed the others are told at once (ABORT, or the lost
+        # interface's token); what has not ended 2 s later is stopped (a paused process too)
+        grace = RECOVER_GRACE if recover else step_timeout + 5.0
+        status = _launch(infra, commands(resume, endpoint), grace, notices(endpoint))
+        if status in (0, 2, 130) or attempt >= recover:
+            if status == 1 and recover and step_folders(out_dir):
+                say(
+                    f"the run failed {attempt + 1} times (--recover {recover}); its last complete "
+                    "checkpoint stays: `railvbi run ... --transport zenoh --resume` continues it"
+                )
+            return status
+        found = step_folders(out_dir)
+        if not found:
+            say("the run failed before its first checkpoint: nothing to recover from")
+            return status
+        attempt += 1
+        say(
+            f"recovering ({attempt} of {recover}): the run resumes from the checkpoint of step "
+            f"{found[-1][0]}"
+        )
+        resume = True
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+
+
+RECOVER_GRACE = 2.0  # [s] the others get to end after a failure, with --recover
+
+
+def _launch(infra, cmds, grace: float, notices: list[str] | None = None) -> int:
+    """Start ``infra`` (a router) and the services ``cmds``, print ``notices`` (where the external
+    vehicles connect), supervise them to the end (the others get ``grace`` s to end after one
+    failed)."""
     procs: list[tuple[str, subprocess.Popen]] = []
     previous = _forward_signals()
     helpers: list[tuple[str, subprocess.Popen]] = []
@@ -521,15 +675,9 @@ def run_embedded(
             procs.append(
                 (name, subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent))
             )
-        for name in external:  # the others are on their way: say where this one connects
-            where = f", its identity {ids[name]}" if name in ids else ""
-            print(
-                f"railvbi: waiting up to {join_timeout:g} s for the external {name}: start it with "
-                f"run id {run_id}, slot {name[len('vehicle') :]}, connecting to {endpoint}{where}",
-                file=sys.stderr,
-                flush=True,
-            )
-        return supervise(procs, grace=step_timeout + 5.0, helpers=helpers)
+        for line in notices or []:  # the others are on their way: say where the external ones connect
+            print(line, file=sys.stderr, flush=True)
+        return supervise(procs, grace=grace, helpers=helpers)
     except KeyboardInterrupt:
         stop_all(procs, signal.SIGINT)
         return 130
@@ -659,6 +807,8 @@ def stop_all(procs, sig, wait: float = 5.0) -> None:
         if p.poll() is None:
             try:
                 os.kill(p.pid, sig)
+                if sig != signal.SIGKILL:  # a stopped (paused) process acts on it only if continued
+                    os.kill(p.pid, signal.SIGCONT)
             except ProcessLookupError:
                 pass
     deadline = time.monotonic() + wait

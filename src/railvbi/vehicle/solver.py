@@ -148,6 +148,19 @@ class VehicleGroup:
             lam[i] = x[n:]
         return lam
 
+    def checkpoint_state(self, i: int) -> dict[str, np.ndarray]:
+        """The state of vehicle ``i`` at a step boundary, as arrays (a checkpoint's part): its row
+        of S. Everything else is built from the model (the free response of a step is made by
+        ``predict`` from S), so restoring it continues the run bit for bit."""
+        return {"S": self.S[i].copy()}
+
+    def restore_state(self, i: int, state: dict[str, np.ndarray]) -> None:
+        """Set vehicle ``i`` to a state of :meth:`checkpoint_state` (ValueError: wrong shape)."""
+        S = np.asarray(state["S"], dtype=float)
+        if S.shape != self.S[i].shape:
+            raise ValueError(f"vehicle state of shape {S.shape}, expected {self.S[i].shape}")
+        self.S[i] = S
+
     @property
     def u(self) -> np.ndarray:
         """Total displacements u_s + du of every vehicle (N, n_dof) [m, rad]."""
@@ -240,6 +253,14 @@ class VehicleSolver:
         """``(u, state.a)`` in one call (what a distributed vehicle sends every step)."""
         n, s = self.model.n_dof, self._group.S[0]
         return self.u_static + s[:n], s[2 * n :]
+
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        """The state at a step boundary (``VehicleGroup.checkpoint_state``)."""
+        return self._group.checkpoint_state(0)
+
+    def restore_state(self, state: dict[str, np.ndarray]) -> None:
+        """Set the state of :meth:`checkpoint_state` (ValueError: wrong shape)."""
+        self._group.restore_state(0, state)
 
     def increment_rhs(self, step: int) -> np.ndarray:
         """R of ``Khat du = R + W lam`` in deviation coordinates (the load -W lam_s is constant)."""
