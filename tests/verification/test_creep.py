@@ -209,7 +209,7 @@ def box_girder_creep(solver: str = "llm") -> dict:
             "seed": 5,
             "components": ["vertical", "alignment", "crosslevel"],
         },
-        "contact": {"lateral": "creep", "conicity": 0.2},
+        "contact": {"lateral": "creep", "conicity": 0.2, "saturation": "none"},
         "output": {"monitors": [15.0, 45.0]},
     }
 

@@ -206,6 +206,35 @@ def fill_wheel_columns(columns, data: np.ndarray, train: Train) -> np.ndarray:
     return data
 
 
+WHEEL_CREEP_COLUMNS = ("N", "Tx", "Ty", "xi_x", "xi_y", "state")
+
+
+def add_wheel_creep_columns(columns, data: np.ndarray, train: Train, creep, TX: np.ndarray):
+    """With saturating creep (docs/formulation.md §14.5), per wheel the columns
+    ``vehicle<k>.wheelset<i>.<L|R>.<q>``, q in N (normal load [N], the wheel's vertical contact
+    force, 0 when lifted), Tx, Ty (longitudinal and lateral creep force on the wheel [N]), xi_x,
+    xi_y (creepages [-]), state (1 tread contact, 0 lifted), appended after the other columns.
+    ``creep``: the run's ``CreepInterface`` (None: unchanged); ``TX`` (rows, 2 n_T): the creep
+    forces then the creepages of every recorded step (global creep order)."""
+    if creep is None:
+        return columns, data
+    index = {c: i for i, c in enumerate(columns)}
+    n_T = creep.n_unknowns
+    T, xi = TX[:, :n_T], TX[:, n_T:]
+    new_cols, new = [], []
+    for k, (tv, t) in enumerate(zip(train.vehicles, creep.slices, strict=True)):
+        if t is None:
+            continue
+        m = tv.model
+        for w, j in enumerate(getattr(m, "creep_wheel_contact", ())):
+            name = f"vehicle{k}.wheelset{w // 2 + 1}.{'LR'[w % 2]}"
+            N = np.maximum(data[:, index[f"vehicle{k}.contact{j}.force"]], 0.0)
+            c = t.start + 2 * w
+            new_cols += [f"{name}.{q}" for q in WHEEL_CREEP_COLUMNS]
+            new += [N, T[:, c], T[:, c + 1], xi[:, c], xi[:, c + 1], (N > 0.0).astype(float)]
+    return list(columns) + new_cols, np.column_stack([data, *new])
+
+
 CONTACT_COLUMNS = ("state", "delta")
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from railvbi.analysis.history import (
     HistoryRecorder,
     add_contact_columns,
+    add_wheel_creep_columns,
     allocate_history,
     fill_wheel_columns,
     history_columns,
@@ -103,6 +104,8 @@ def run_scenario(
         data = allocate_history(n_steps + 1, len(cols))
         history = HistoryRecorder(sim, data)
         history.record(0)
+        TX = np.zeros((n_steps + 1, 2 * sim.n_T))  # saturating creep: T and xi per step
+        TX[0, : sim.n_T] = sim.T
     state_guard = StateGuard(sc, cols, static) if guard else None
     if state_guard is not None:
         state_guard.check(0, data[0])
@@ -113,6 +116,8 @@ def run_scenario(
         for step in range(1, n_steps + 1):
             stepper(step)
             history.record(step)
+            if sim.n_T:
+                TX[step, : sim.n_T], TX[step, sim.n_T :] = sim.T, sim.xi
             if state_guard is not None and (step - checked + 1 >= StateGuard.BLOCK or step == n_steps):
                 state_guard.check_rows(checked, data[checked : step + 1])
                 checked = step + 1
@@ -121,6 +126,7 @@ def run_scenario(
         wall = time.perf_counter() - t0
         fill_wheel_columns(cols, data, train)
         cols, data = add_contact_columns(cols, data, train, sc.contact)
+        cols, data = add_wheel_creep_columns(cols, data, train, sim.creep, TX)
     summary = make_summary(cols, data, sc, solver, n_steps, wall, setup_s, modal=modal)
     if solver == "iterative":
         it = np.array(obj.iterations)

@@ -245,9 +245,18 @@ class CompliantCoupledSolver:
         x = self._x_prev.copy() if self._x_prev is not None and self._x_prev.size == n else np.zeros(n)
         lam_r = sim.lam[rigid].copy()
         lam, dlam = law.force(dn + G.T @ x)
+        creep = self._creep_terms(step, nB, n) if law.creep is not None else None
+        T = np.zeros(0)
         for it in range(1, self.MAX_ITERATIONS + 1):  # noqa: B007 - reported after the loop
             res = np.concatenate([K @ x + Gc @ lam[soft] + Gr @ lam_r - R, Gr.T @ x + dn[rigid]])
-            J = sp.bmat([[K + Gc @ sp.diags(dlam[soft]) @ Gc.T, Gr], [Gr.T, None]], format="csc")
+            Kt = K + Gc @ sp.diags(dlam[soft]) @ Gc.T
+            Jr = Gr
+            if creep is not None:
+                T, Kc, Jc = self._creep_tangent(creep, x, lam, dlam, lam_r, G, rigid)
+                res[:n] -= creep[2] @ T
+                Kt = Kt - Kc
+                Jr = Gr - Jc
+            J = sp.bmat([[Kt, Jr], [Gr.T, None]], format="csc")
             lu = spla.splu(J)
             self.n_factorizations += 1
             dx = -lu.solve(res)
@@ -260,13 +269,16 @@ class CompliantCoupledSolver:
                 x += dx[:n]
                 lam_r += dx[n:]
                 break
-            lam_old = lam
+            lam_old, T_old = lam, T
             lam, dlam = law.force(dn + G.T @ x)
             # converged: the contact forces changed by less than the tolerance of the llm solve
             change = max(
                 np.max(np.abs(lam[soft] - lam_old[soft]), initial=0.0),
                 np.max(np.abs(dx[n:]), initial=0.0),
             )
+            if creep is not None:
+                T = self._creep_tangent(creep, x, lam, dlam, lam_r, G, rigid)[0]
+                change = max(change, np.max(np.abs(T - T_old), initial=0.0))
             bound = law.tolerance * max(np.max(np.abs(lam), initial=0.0), law.scale)
             if change <= bound:
                 break
@@ -279,6 +291,10 @@ class CompliantCoupledSolver:
         lam, _ = law.force(delta)
         lam[rigid] = lam_r
         lam[(law.mode == HERTZ) & (delta <= 0.0)] = 0.0
+        if creep is not None:
+            xi = creep[0] + creep[1].T @ x
+            T = law.creep.forces(lam[law.creep.wheel_contact], xi)[0]  # type: ignore[union-attr]
+            sim.T, sim.xi = T, xi
         offset = nB
         for v, _s in self.parts:
             v.commit(x[offset : offset + v.model.n_dof])
@@ -289,3 +305,65 @@ class CompliantCoupledSolver:
         sim.delta = delta
         self.iterations.append(it)
         return it
+
+    def _creep_terms(self, step: int, nB: int, n: int):
+        """(xi0 (n_T,), S (n, n_T) sparse, E (n, n_T) sparse): the creepages xi = xi0 + S^T x of
+        the global increment x and the load E T of the creep forces (docs/formulation.md §14.5)."""
+        sim = self.sim
+        cr = self.law.creep
+        if cr is None:  # pragma: no cover - called with creep only
+            raise ValueError("no creep law")
+        xi0 = np.zeros(cr.n_unknowns)
+        S = sp.lil_matrix((n, cr.n_unknowns))
+        E = sp.lil_matrix((n, cr.n_unknowns))
+        offset = nB
+        parts = [(k, v) for k, v in enumerate(sim.vehicles) if v is not None]
+        for k, v in parts:
+            t = cr.slices[k]
+            if t is not None:
+                x0, Se, WT = v.group.creepage_terms(v.index, step)
+                xi0[t] = x0
+                S[offset : offset + v.model.n_dof, t] = Se
+                E[offset : offset + v.model.n_dof, t] = WT
+            offset += v.model.n_dof
+        return xi0, sp.csr_matrix(S), sp.csr_matrix(E)
+
+    def _creep_tangent(self, creep, x, lam, dlam, lam_r, G, rigid):
+        """The creep forces T at x and the derivatives of the load E T: (T, dET/dx, dET/dlam_r)."""
+        xi0, S, E = creep
+        cr = self.law.creep
+        if cr is None:  # pragma: no cover - called with creep only
+            raise ValueError("no creep law")
+        N = lam.copy()
+        N[rigid] = lam_r
+        T, dxi, dN = cr.forces(N[cr.wheel_contact], xi0 + S.T @ x)
+        n_T = T.size
+        w = np.arange(cr.wheel_contact.size)
+        rows = np.repeat(2 * w, 2) + np.tile([0, 1], w.size)
+        Dxi = sp.csr_matrix(
+            (
+                np.concatenate([dxi[:, :, 0].ravel(), dxi[:, :, 1].ravel()]),
+                (
+                    np.concatenate([rows, rows]),
+                    np.concatenate([np.repeat(2 * w, 2), np.repeat(2 * w + 1, 2)]),
+                ),
+            ),
+            shape=(n_T, n_T),
+        )
+        # dN/dx: soft wheel contacts dlam_j G_j^T; dN/dlam_r: unit entries for rigid wheel contacts
+        n_c = lam.size
+        where_r = -np.ones(n_c, int)
+        where_r[rigid] = np.arange(rigid.size)
+        soft_mask = self.law.mode[cr.wheel_contact] != RIGID
+        dNdlam = sp.csr_matrix(
+            (np.where(soft_mask, dlam[cr.wheel_contact], 0.0), (w, cr.wheel_contact)),
+            shape=(w.size, n_c),
+        )
+        DN = sp.csr_matrix((dN.ravel(), (rows, np.repeat(w, 2))), shape=(n_T, w.size))
+        dT_dx = Dxi @ S.T + DN @ dNdlam @ G.T
+        rr = np.flatnonzero(~soft_mask)
+        dNr = sp.csr_matrix(
+            (np.ones(rr.size), (rr, where_r[cr.wheel_contact[rr]])), shape=(w.size, rigid.size)
+        )
+        dT_dr = DN @ dNr
+        return T, E @ dT_dx, E @ dT_dr

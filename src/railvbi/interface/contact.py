@@ -36,6 +36,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from railvbi.errors import RunError
+from railvbi.vehicle.creep import saturated_creep_forces
 
 LAWS = ("rigid", "hertz-linear", "hertz")
 LATERAL_LAWS = ("rigid", "creep")
@@ -111,6 +112,70 @@ def linear_stiffness(C_H: float, P0: float) -> float:
 
 
 @dataclass(frozen=True)
+class CreepInterface:
+    """The saturating creep law of every wheel of a run (docs/formulation.md §14.5), the creep
+    forces being interface unknowns (two per wheel, x then y; global creep order: vehicles in
+    train order, each in ``Car3dModel`` order).
+
+    wheel_contact : the global vertical contact of each wheel (its normal load N) (n_w,)
+    f0 : Kalker's (f11, f22) [N] per wheel at the reference load N0 (n_w, 2)
+    N0 : the reference (static) wheel load [N] (n_w,)
+    mu : the friction coefficient [-]
+    saturation : the law (``railvbi.vehicle.creep.SATURATION_LAWS``)
+    slices : the creep unknowns of each constrained vehicle (train order; None: no creep)
+    """
+
+    wheel_contact: np.ndarray
+    f0: np.ndarray
+    N0: np.ndarray
+    mu: float
+    saturation: str
+    slices: tuple[slice | None, ...]
+
+    @property
+    def n_unknowns(self) -> int:
+        """Number of creep unknowns (two per wheel)."""
+        return 2 * int(self.wheel_contact.size)
+
+    def forces(self, N: np.ndarray, xi: np.ndarray):
+        """(T (n_T,), dT/dxi (n_w, 2, 2), dT/dN (n_w, 2)) from the normal loads N of the wheels'
+        contacts (n_w,) and the creepages (n_T,) (``creep.saturated_creep_forces``)."""
+        T, dxi, dN = saturated_creep_forces(
+            N, np.reshape(xi, (-1, 2)), self.f0, self.N0, self.mu, self.saturation
+        )
+        return T.ravel(), dxi, dN
+
+
+def build_creep_interface(train) -> CreepInterface | None:
+    """The :class:`CreepInterface` of the train's car3d vehicles with saturating creep, or None."""
+    wheel: list[int] = []
+    f0: list[np.ndarray] = []
+    N0: list[np.ndarray] = []
+    slices: list[slice | None] = []
+    mu, law_name = 0.3, "none"
+    start = 0
+    for tv, s in zip(train.vehicles, train.slices, strict=True):
+        m = tv.model
+        n_T = int(getattr(m, "n_creep", 0))
+        if not n_T:
+            slices.append(None)
+            continue
+        law = m.creep
+        f, n0 = law.wheel_coefficients
+        wheel.extend(s.start + j for j in m.creep_wheel_contact)
+        f0.append(f)
+        N0.append(n0)
+        mu, law_name = float(law.friction), law.saturation
+        slices.append(slice(start, start + n_T))
+        start += n_T
+    if not wheel:
+        return None
+    return CreepInterface(
+        np.array(wheel, int), np.vstack(f0), np.concatenate(N0), mu, law_name, tuple(slices)
+    )
+
+
+@dataclass(frozen=True)
 class ContactLaw:
     """The contact law of every constrained contact of a run (global contact order).
 
@@ -136,11 +201,12 @@ class ContactLaw:
     tolerance: float
     labels: tuple[str, ...]
     name: str
+    creep: CreepInterface | None = None
 
     @property
     def nonlinear(self) -> bool:
-        """True if some contact follows the nonlinear Hertz law (13.4)."""
-        return bool(np.any(self.mode == HERTZ))
+        """True if some contact follows the nonlinear Hertz law (13.4) or creep saturates."""
+        return bool(np.any(self.mode == HERTZ)) or self.creep is not None
 
     def compression(self, lam: np.ndarray) -> np.ndarray:
         """The total compression [m] of every contact under the forces ``lam`` [N] (the Hertz
@@ -207,7 +273,8 @@ def build_contact_law(contact: dict, train, lam0: np.ndarray) -> ContactLaw | No
     ``contact.rail_head_radius``. A 2D contact (sprung mass, car2d) is an axle: two wheels.
     """
     law = contact.get("vertical", "rigid")
-    if law == "rigid":
+    creep = build_creep_interface(train)
+    if law == "rigid" and creep is None:
         return None
     mode, comp, C, labels, P0, track = [], [], [], [], [], []
     k_t = contact.get("track_stiffness")
@@ -223,7 +290,7 @@ def build_contact_law(contact: dict, train, lam0: np.ndarray) -> ContactLaw | No
         for j, kind in enumerate(m.kinds):
             labels.append(f"vehicle{k}.contact{j}")
             P0.append(float(static[j]))
-            if kind != "z":
+            if kind != "z" or law == "rigid":
                 mode.append(RIGID)
                 comp.append(0.0)
                 C.append(0.0)
@@ -251,6 +318,7 @@ def build_contact_law(contact: dict, train, lam0: np.ndarray) -> ContactLaw | No
         float(contact.get("tolerance", 1e-12)),
         tuple(labels),
         law,
+        creep,
     )
 
 
@@ -264,6 +332,7 @@ def solve_contact(
     lam_start: np.ndarray,
     step: int,
     symmetric: bool = True,
+    creep: CreepStep | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Contact forces lam [N], auxiliary-point displacements u^f = d^V + F^V lam [m] (the wheel
     points) and delta = b - (F^V + F^B) lam [m] of one step under ``law`` (module docstring):
@@ -273,6 +342,8 @@ def solve_contact(
     ``lam_start`` (the previous step's forces) starts the Newton iteration of the Hertz law.
     ``symmetric`` False (lateral creep: F^V not symmetric, docs/formulation.md §14.2): F^B is taken
     from its upper triangle (as a distributed bridge sends it) and the linear case uses LU.
+    ``creep`` (saturating creep, docs/formulation.md §14.5): the step's creep blocks; its T and xi
+    are set to the solution, and u^f and delta include the contact displacements F_VT T.
     """
     if symmetric:
         F = FV + FB
@@ -284,6 +355,13 @@ def solve_contact(
         F = FV + (upper + np.triu(upper, 1).T)
     A = F + np.diag(law.compliance)
     b = dB + r - dV + law.offset
+    if creep is not None and law.creep is not None:
+        lam, T = _newton_creep(law, law.creep, A, b, creep, np.array(lam_start, float), step)
+        creep.T = T
+        creep.xi = creep.xi_free + creep.X_lam @ lam + creep.X_T @ T
+        delta = b - F @ lam - creep.F_VT @ T
+        uf = dV + FV @ lam + creep.F_VT @ T
+        return lam, uf, delta
     if not law.nonlinear and not symmetric:
         lam, info = _dgesv(A, b)[2:]
         if info != 0:
@@ -297,6 +375,104 @@ def solve_contact(
     delta = b - F @ lam
     uf = dV + FV @ lam
     return lam, uf, delta
+
+
+@dataclass
+class CreepStep:
+    """The creep part of one step's interface problem (docs/formulation.md §14.5), global creep
+    order: F_VT (n_c, n_T) [m/N] the contact displacements under the creep forces, X_lam
+    (n_T, n_c) and X_T (n_T, n_T) [1/N] the creepages under the contact and creep forces (all
+    three constant, from the vehicles), xi_free (n_T,) [-] the free creepages of the step,
+    T_start (n_T,) [N] the previous step's creep forces; the solve sets T [N] and xi [-]."""
+
+    F_VT: np.ndarray
+    X_lam: np.ndarray
+    X_T: np.ndarray
+    xi_free: np.ndarray
+    T_start: np.ndarray
+    T: np.ndarray | None = None
+    xi: np.ndarray | None = None
+
+
+def _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag):
+    """Phi of the contact rows (module docstring, with the creep forces' displacements F_VT T)
+    and of the creep rows, Phi_T = T - T(N, xi) (docs/formulation.md §14.5)."""
+    g = b - A @ lam - cs.F_VT @ T
+    gp = np.maximum(g, 0.0)
+    phi_c = np.empty(lam.size)
+    phi_c[lin] = -g[lin] / diag[lin]
+    phi_c[hertz] = lam[hertz] - law.C[hertz] * gp[hertz] ** 1.5
+    xi = cs.xi_free + cs.X_lam @ lam + cs.X_T @ T
+    Tl, dxi, dN = cr.forces(lam[cr.wheel_contact], xi)
+    return np.concatenate([phi_c, T - Tl]), gp, dxi, dN
+
+
+def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam, step: int):
+    """Semismooth Newton on the contact forces and the creep forces together (docs/formulation.md
+    §14.5): z = (lam, T), Phi(z) = (contact rows, T - T(N(lam), xi(lam, T))), the Jacobian
+
+        contact rows:  [A_j. / A_jj, F_VT_j. / A_jj]             (rigid, linear)
+                       [e_j + P'_j A_j., P'_j F_VT_j.]           (hertz; P' = 0 lifted)
+        creep rows:    [-dT/dN E_N - dT/dxi X_lam, I - dT/dxi X_T]
+
+    is not symmetric: LU with partial pivoting (LAPACK dgesv) per iteration; backtracking on
+    1/2 |Phi|^2 as the contact Newton."""
+    hertz = law.mode == HERTZ
+    lin = ~hertz
+    diag = np.diag(A).copy()
+    n_c, n_T = lam.size, cr.n_unknowns
+    T = np.array(cs.T_start, float)
+    scale = law.scale
+    phi, gp, dxi, dN = _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag)
+    merit = 0.5 * float(phi @ phi)
+    J = np.zeros((n_c + n_T, n_c + n_T))
+    for _ in range(MAX_ITERATIONS):
+        z_max = max(np.max(np.abs(lam)), np.max(np.abs(T), initial=0.0))
+        if np.max(np.abs(phi)) <= law.tolerance * max(z_max, scale):
+            lifted = hertz & (gp <= 0.0)
+            lam[lifted] = 0.0  # lifted: exactly no force (and so no creep force)
+            if lifted.any():
+                off = np.repeat(lam[cr.wheel_contact] <= 0.0, 2)
+                T[off] = 0.0
+            return lam, T
+        dP = np.zeros(n_c)
+        dP[hertz] = 1.5 * law.C[hertz] * np.sqrt(gp[hertz])
+        J[:n_c, :n_c] = A / diag[:, None]
+        J[:n_c, n_c:] = cs.F_VT / diag[:, None]
+        h = np.flatnonzero(hertz)
+        J[h, :n_c] = dP[h, None] * A[h]
+        J[h, h] += 1.0
+        J[h, n_c:] = dP[h, None] * cs.F_VT[h]
+        # creep rows: dT/dxi is block diagonal (2 x 2 per wheel): its products row by row
+        J[n_c:, :n_c] = -_block2(dxi, cs.X_lam)
+        J[n_c + np.arange(n_T), np.repeat(cr.wheel_contact, 2)] -= dN.ravel()
+        J[n_c:, n_c:] = -_block2(dxi, cs.X_T)
+        J[n_c + np.arange(n_T), n_c + np.arange(n_T)] += 1.0
+        d, info = _dgesv(J, -phi)[2:]
+        if info != 0:
+            break
+        t = 1.0
+        while True:
+            lam_t, T_t = lam + t * d[:n_c], T + t * d[n_c:]
+            phi_t, gp_t, dxi_t, dN_t = _creep_residual(law, cr, A, b, cs, lam_t, T_t, hertz, lin, diag)
+            merit_t = 0.5 * float(phi_t @ phi_t)
+            if merit_t <= (1.0 - 1e-4 * t) * merit or t < 1e-8:
+                break
+            t *= 0.5
+        lam, T, phi, gp, dxi, dN, merit = lam_t, T_t, phi_t, gp_t, dxi_t, dN_t, merit_t
+    worst = int(np.argmax(np.abs(phi)))
+    where = law.labels[worst] if worst < n_c else f"creep unknown {worst - n_c}"
+    raise ContactError(
+        f"contact solve: no convergence at step {step} after {MAX_ITERATIONS} Newton iterations "
+        f"({where}: residual {abs(phi[worst]):.3g} N)"
+    )
+
+
+def _block2(D: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """blockdiag(D_w) @ X for 2 x 2 blocks D (n_w, 2, 2) and X (2 n_w, m), without the dense
+    product (whose cost is that of a (2 n_w)^2 m multiplication)."""
+    Xr = X.reshape(-1, 2, X.shape[1])  # (n_w, 2, m)
+    return (D[:, :, 0, None] * Xr[:, None, 0, :] + D[:, :, 1, None] * Xr[:, None, 1, :]).reshape(X.shape)
 
 
 def _residual(law, A, b, lam, hertz, lin, diag):

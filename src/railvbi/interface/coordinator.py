@@ -18,7 +18,14 @@ import numpy as np
 
 from railvbi.bridge.beam import BeamModel
 from railvbi.bridge.solver import BridgeSolver
-from railvbi.interface.contact import ContactLaw, build_contact_law, solve_contact
+from railvbi.interface.contact import (
+    ContactLaw,
+    CreepInterface,
+    CreepStep,
+    build_contact_law,
+    build_creep_interface,
+    solve_contact,
+)
 from railvbi.interface.llm import assemble_vehicle_flexibility, solve_interface
 from railvbi.numerics.integrator import IntegratorParams, State
 from railvbi.track.irregularity import vehicle_rail_heading
@@ -91,7 +98,7 @@ class Simulation:
         self.symmetric = all(v.model.symmetric for v in self.vehicles if v is not None)
         self.r_before, self.r_table = contact_rail(track, train, speed, params.dt, n_steps)
         for group, slots, _ in self.groups:  # lateral creep: the rail's heading per wheelset
-            if getattr(group.model, "heading_load", None) is not None:
+            if getattr(group.model, "creep", None) is not None:
                 group.set_rail_heading(
                     np.stack(
                         [
@@ -103,6 +110,36 @@ class Simulation:
                 )
         self.lam = np.zeros(self.n_c)
         self.delta = np.zeros(self.n_c)  # total contact compressions [m] (compliant contact)
+        # saturating creep (docs/formulation.md §14.5): the creep forces are interface unknowns
+        self.creep: CreepInterface | None = build_creep_interface(train)
+        self.n_T = 0 if self.creep is None else self.creep.n_unknowns
+        self.T = np.zeros(self.n_T)  # creep forces [N] (global creep order)
+        self.xi = np.zeros(self.n_T)  # creepages [-]
+        self.creep_blocks = self._assemble_creep_blocks()
+        # per group: the global creep unknowns of its members (in member order)
+        self.group_creep = [self._creep_index(slots) for _, slots, _ in self.groups]
+
+    def _creep_index(self, slots) -> np.ndarray:
+        if self.creep is None:
+            return np.zeros(0, int)
+        parts = [np.arange(s.start, s.stop) for k in slots if (s := self.creep.slices[k]) is not None]
+        return np.concatenate(parts) if parts else np.zeros(0, int)
+
+    def _assemble_creep_blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(F_VT (n_c, n_T), X_lam (n_T, n_c), X_T (n_T, n_T)): the vehicles' constant creep
+        blocks (``VehicleGroup.creep_blocks``) in global order, block diagonal over vehicles."""
+        if self.creep is None:
+            return None
+        F_VT = np.zeros((self.n_c, self.n_T))
+        X_lam = np.zeros((self.n_T, self.n_c))
+        X_T = np.zeros((self.n_T, self.n_T))
+        for k, (v, s) in enumerate(zip(self.vehicles, self.slices, strict=True)):
+            t = self.creep.slices[k]
+            if v is None or t is None:
+                continue
+            a, bl, c = v.group.creep_blocks
+            F_VT[s, t], X_lam[t, s], X_T[t, t] = a, bl, c
+        return F_VT, X_lam, X_T
 
     def initialize(self) -> np.ndarray:
         """Every vehicle in static equilibrium on the rail under its wheels, moving with it (see
@@ -115,6 +152,9 @@ class Simulation:
         for group, _, c in self.groups:
             lam[c] = group.initialize(r0[c], rate[c], accel[c]).ravel()
         self.bridge.initialize()
+        for (group, _, _), tc in zip(self.groups, self.group_creep, strict=True):
+            if tc.size:
+                self.T[tc] = group.T0.ravel()
         self.lam = lam
         self.law = build_contact_law(self.contact, self.train, lam)
         if self.law is not None:
@@ -128,22 +168,35 @@ class Simulation:
             dV[c] = group.predict(step).ravel()
         return dV
 
-    def scatter_vehicles(self, lam: np.ndarray) -> None:
-        """Each vehicle back-substitutes its own contact forces."""
-        for group, _, c in self.groups:
-            group.advance(lam[c])
+    def scatter_vehicles(self, lam: np.ndarray, T: np.ndarray | None = None) -> None:
+        """Each vehicle back-substitutes its own contact (and creep) forces."""
+        for (group, _, c), tc in zip(self.groups, self.group_creep, strict=True):
+            group.advance(lam[c], T[tc] if tc.size and T is not None else None)
+
+    def gather_creepages(self) -> np.ndarray:
+        """Free creepages of every wheel (global creep order) after ``gather_vehicles``."""
+        xi = np.zeros(self.n_T)
+        for (group, _, _), tc in zip(self.groups, self.group_creep, strict=True):
+            if tc.size:
+                xi[tc] = group.creepage_free.ravel()
+        return xi
 
     def step_llm(self, step: int) -> int:
         """One step of the localized Lagrange multipliers scheme (docs/formulation.md §4)."""
         dV = self.gather_vehicles(step)
         dB, FB = self.bridge.predict(step)
+        cs = None
+        if self.creep_blocks is not None:
+            cs = CreepStep(*self.creep_blocks, self.gather_creepages(), self.T)
         if self.law is None:
             lam, _ = solve_interface(self.FV, dV, FB, dB, self.r_table[step], self.symmetric)
         else:
             lam, _, self.delta = solve_contact(
-                self.law, self.FV, dV, FB, dB, self.r_table[step], self.lam, step, self.symmetric
+                self.law, self.FV, dV, FB, dB, self.r_table[step], self.lam, step, self.symmetric, cs
             )
-        self.scatter_vehicles(lam)
+        if cs is not None and cs.T is not None and cs.xi is not None:
+            self.T, self.xi = cs.T, cs.xi
+        self.scatter_vehicles(lam, self.T if cs is not None else None)
         self.bridge.advance(lam)
         self.lam = lam
         return 0

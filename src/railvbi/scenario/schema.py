@@ -249,7 +249,7 @@ CONTACT = {  # [contact]: the wheel-rail contact law (docs/formulation.md §13; 
     "friction": Field("float", 0.3, gt=0.0, le=1.0),
     "conicity": Field("float", 0.2, gt=0.0, le=1.0),
     "creep_coefficients": Field("floats", None, gt=0.0),
-    "saturation": Field("str", "none", choices=("none",)),
+    "saturation": Field("str", "shen-hedrick-elkins", choices=("shen-hedrick-elkins", "none")),
 }
 
 

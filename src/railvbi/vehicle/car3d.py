@@ -274,18 +274,36 @@ class Car3dModel(VehicleModel):
     params: Car3dParams
     elements: tuple[SuspensionElement, ...]
     creep: CreepLaw | None = None  # lateral creep (``with_creep``); None: rigid lateral constraint
+    # saturating creep (docs/formulation.md §14.5): the creep forces are interface unknowns, two per
+    # wheel (x, y) in the order wheelset1.L.x, .L.y, .R.x, .R.y, wheelset2.L.x, ...
+    creep_load: np.ndarray | None = None  # (n_dof, n_T): where each creep force acts on the DOFs
+    creep_u_rows: np.ndarray | None = None  # (n_dof, n_T): creepage xi = Su^T u + Sv^T v + Sh psi_r
+    creep_v_rows: np.ndarray | None = None  # (n_dof, n_T)
+    creep_heading: np.ndarray | None = None  # Sh (n_T, n_wheelsets)
+    creep_wheel_contact: tuple[int, ...] = ()  # the vertical contact (W column) of each wheel
+
+    @property
+    def interface_creep(self) -> bool:
+        """True if the creep forces are interface unknowns (a saturation law other than "none")."""
+        return self.creep_load is not None
+
+    @property
+    def n_creep(self) -> int:
+        """Number of creep-force unknowns (two per wheel), 0 without saturating creep."""
+        return 0 if self.creep_load is None else int(self.creep_load.shape[1])
 
     @property
     def symmetric(self) -> bool:
         """K and C are symmetric (rigid lateral contact); the creep law is not (docs/formulation.md
         §14)."""
-        return self.creep is None
+        return self.creep is None or self.creep_load is not None
 
     @property
     def heading_load(self) -> np.ndarray | None:
-        """With creep: H (n_dof, n_wheelsets), the load H psi_r of the rail's heading psi_r [rad]
-        under each wheelset (``creep.heading_load_matrix``); None without creep."""
-        if self.creep is None:
+        """With linear creep: H (n_dof, n_wheelsets), the load H psi_r of the rail's heading psi_r
+        [rad] under each wheelset (``creep.heading_load_matrix``); None without creep and with
+        saturating creep (there psi_r enters the creepages: ``creep_heading``)."""
+        if self.creep is None or self.creep_load is not None:
             return None
         index = {name: i for i, name in enumerate(self.dof_names)}
         return heading_load_matrix(self.creep, self.n_dof, index, self.r0)
@@ -419,6 +437,10 @@ def with_creep(
         raise ValueError("the model has creep already")
     if saturation not in SATURATION_LAWS:
         raise ValueError(f"saturation {saturation!r} is not implemented")
+    if saturation != "none":
+        return _with_interface_creep(
+            model, speed, conicity, friction, creep_coefficients, saturation, rail_head_radius
+        )
     n0 = model.n_dof
     names = model.dof_names + RAIL_DOFS
     n = len(names)
@@ -457,6 +479,80 @@ def with_creep(
         W=W,
         creep=law,
     )
+
+
+def _with_interface_creep(
+    model: Car3dModel,
+    speed: float,
+    conicity: float,
+    friction: float,
+    creep_coefficients: tuple[float, float] | None,
+    saturation: str,
+    rail_head_radius: float,
+) -> Car3dModel:
+    """``with_creep`` for a saturation law: the creep forces become interface unknowns
+    (docs/formulation.md §14.5). The rail DOFs and the lateral columns are those of the linear
+    law; K gets only the gravitational stiffness k_gy g g^T (symmetric) and C nothing. Per wheel
+    (left at y = +b0, right at -b0) the creep forces act through
+
+        T_y: g = e_y + r0 e_roll - e_rail        T_x: -+ b0 e_psi (left, right)
+
+    and the creepages are xi_y = g^T v / V - e_psi^T u + psi_r (both wheels) and
+    xi_x = -+ (b0 e_psi^T v / V + gamma g^T u / r0), the linear law's (§14.1): with
+    T = -f xi (f11, f22) the forces are those of ``creep_matrices``."""
+    base = with_creep(model, speed, conicity, friction, creep_coefficients, "none", rail_head_radius)
+    if base.creep is None:  # pragma: no cover - with_creep sets it
+        raise AssertionError("with_creep gave no creep law")
+    law = dataclasses.replace(base.creep, saturation=saturation)
+    n = base.n_dof
+    index = {name: i for i, name in enumerate(base.dof_names)}
+    b0, r0, V, gamma = model.b0, model.r0, float(speed), float(conicity)
+    K = model.K.copy()
+    Kg = np.zeros((n, n))
+    Kg[: model.n_dof, : model.n_dof] = K
+    k_gy = law.gravitational_stiffness(b0)
+    n_ws = len(law.f11)
+    WT = np.zeros((n, 4 * n_ws))
+    Su = np.zeros((n, 4 * n_ws))
+    Sv = np.zeros((n, 4 * n_ws))
+    Sh = np.zeros((4 * n_ws, n_ws))
+    kinds = np.array(model.contact_kinds)
+    left, right = np.flatnonzero(kinds == "left"), np.flatnonzero(kinds == "right")
+    wheel_contact = []
+    for i in range(n_ws):
+        g = _creep_g(n, index, i, r0)
+        psi = np.zeros(n)
+        psi[index[f"wheelset{i + 1}.yaw"]] = 1.0
+        Kg += k_gy[i] * np.outer(g, g)
+        for side, sign in ((0, 1.0), (1, -1.0)):
+            cx, cy = 4 * i + 2 * side, 4 * i + 2 * side + 1
+            WT[:, cx] = -sign * b0 * psi
+            WT[:, cy] = g
+            Su[:, cx] = -sign * gamma / r0 * g
+            Sv[:, cx] = -sign * b0 / V * psi
+            Su[:, cy] = -psi
+            Sv[:, cy] = g / V
+            Sh[cy, i] = 1.0
+            wheel_contact.append(int((left if side == 0 else right)[i]))
+    return dataclasses.replace(
+        base,
+        C=np.pad(model.C, ((0, n - model.n_dof), (0, n - model.n_dof))),
+        K=Kg,
+        creep=law,
+        creep_load=WT,
+        creep_u_rows=Su,
+        creep_v_rows=Sv,
+        creep_heading=Sh,
+        creep_wheel_contact=tuple(wheel_contact),
+    )
+
+
+def _creep_g(n_dof: int, index: dict[str, int], i: int, r0: float) -> np.ndarray:
+    g = np.zeros(n_dof)
+    g[index[f"wheelset{i + 1}.y"]] = 1.0
+    g[index[f"wheelset{i + 1}.roll"]] = r0
+    g[index[f"rail{i + 1}.y"]] = -1.0
+    return g
 
 
 def free_wheelset(

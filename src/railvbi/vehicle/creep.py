@@ -52,7 +52,78 @@ _KALKER_C22 = np.array(
     + [3.81, 3.99, 4.21, 4.50, 4.90, 5.48, 6.40, 8.14, 12.8]
 )
 
-SATURATION_LAWS = ("none",)  # "shen-hedrick-elkins" is not implemented (docs/formulation.md §14)
+SATURATION_LAWS = ("shen-hedrick-elkins", "none")  # docs/formulation.md §14.5; "polach": not yet
+SHE = "shen-hedrick-elkins"
+
+
+def she_factor(beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shen, Hedrick & Elkins (1983) reduction factor eps(beta) and d eps / d beta of the combined
+    creep force, T = eps(beta) T_lin with beta = |T_lin| / (mu N) (Vehicle System Dynamics 12,
+    pp. 79-83; Johnson's cubic in beta):
+
+        beta <= 3:  eps = 1 - beta/3 + beta^2/27     (|T| = mu N (beta - beta^2/3 + beta^3/27))
+        beta >  3:  eps = 1/beta                     (|T| = mu N)
+
+    continuous with its first derivative at beta = 3 (eps = 1/3, eps' = -1/9)."""
+    beta = np.asarray(beta, float)
+    low = beta <= 3.0
+    safe = np.where(low, 1.0, beta)
+    eps = np.where(low, 1.0 - beta / 3.0 + beta * beta / 27.0, 1.0 / safe)
+    deps = np.where(low, -1.0 / 3.0 + 2.0 * beta / 27.0, -1.0 / (safe * safe))
+    return eps, deps
+
+
+def saturated_creep_forces(
+    N: np.ndarray,
+    xi: np.ndarray,
+    f0: np.ndarray,
+    N0: np.ndarray,
+    mu: float,
+    saturation: str = SHE,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Creep forces T (n, 2) [N] (x, y) on n wheels and their derivatives dT/dxi (n, 2, 2) [N] and
+    dT/dN (n, 2) [-] (docs/formulation.md §14.5).
+
+    N (n,) normal loads [N] (<= 0: lifted, T = 0), xi (n, 2) creepages [-], f0 (n, 2) Kalker's
+    coefficients (f11, f22) [N] at the reference loads N0 (n,) [N]. Kalker's coefficients follow
+    the load through Hertz's ellipse, f = f0 (N/N0)^{2/3} (the semi-axes grow as N^{1/3}, their
+    ratio does not change); the linear force T_lin = -f xi is saturated at mu N by
+    ``saturation`` (``she_factor``; "none": T = T_lin, load-dependent but linear in xi)."""
+    N = np.asarray(N, float)
+    xi = np.asarray(xi, float)
+    n = N.size
+    T = np.zeros((n, 2))
+    dxi = np.zeros((n, 2, 2))
+    dN = np.zeros((n, 2))
+    on = N > 0.0
+    if not on.any():
+        return T, dxi, dN
+    Np = N[on]
+    scale = np.cbrt(Np / N0[on]) ** 2  # (N/N0)^{2/3}
+    f = f0[on] * scale[:, None]  # (m, 2)
+    L = -f * xi[on]  # the linear forces
+    dL_dN = (2.0 / 3.0) * L / Np[:, None]
+    if saturation == "none":
+        T[on] = L
+        dxi[on, 0, 0], dxi[on, 1, 1] = -f[:, 0], -f[:, 1]
+        dN[on] = dL_dN
+        return T, dxi, dN
+    tau = np.hypot(L[:, 0], L[:, 1])
+    cap = mu * Np
+    beta = tau / cap
+    eps, deps = she_factor(beta)
+    T[on] = eps[:, None] * L
+    # dT/dxi = eps dL/dxi + eps' L (dbeta/dxi)^T; dL/dxi = -diag(f); dbeta/dxi = (dL/dxi)^T L/(tau cap)
+    J = np.zeros((Np.size, 2, 2))
+    J[:, 0, 0], J[:, 1, 1] = -f[:, 0] * eps, -f[:, 1] * eps
+    moving = tau > 0.0
+    safe_tau = np.where(moving, tau, 1.0)
+    dbeta = np.where(moving[:, None], -f * L / (safe_tau * cap)[:, None], 0.0)  # (m, 2)
+    J += (deps[:, None, None] * L[:, :, None]) * dbeta[:, None, :]
+    dxi[on] = J
+    # dT/dN = eps dL/dN + eps' L dbeta/dN, dbeta/dN = -beta / (3 N)
+    dN[on] = eps[:, None] * dL_dN + (deps * (-beta / (3.0 * Np)))[:, None] * L
+    return T, dxi, dN
 
 
 def hertz_ellipse(load: float, A: float, B: float) -> tuple[float, float]:
@@ -149,6 +220,23 @@ class CreepLaw:
     f22: tuple[float, ...]
     axle_load: tuple[float, ...]
     saturation: str = "none"
+
+    @property
+    def wheel_coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """(f0 (n_wheels, 2) [N], N0 (n_wheels,) [N]): Kalker's (f11, f22) of every wheel (left,
+        right per wheelset, front first) at its reference load N0 = W/2."""
+        f0 = np.repeat(np.column_stack([self.f11, self.f22]), 2, axis=0)
+        N0 = np.repeat(np.asarray(self.axle_load, float) / 2, 2)
+        return f0, N0
+
+    def wheel_forces(self, N: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """Creep forces (n_T,) [N] in the order (wheel, x|y) from the wheel loads N (n_wheels,)
+        [N] and the creepages xi (n_T,) [-] (``saturated_creep_forces``)."""
+        f0, N0 = self.wheel_coefficients
+        T, _, _ = saturated_creep_forces(
+            N, np.reshape(xi, (-1, 2)), f0, N0, self.friction, self.saturation
+        )
+        return T.ravel()
 
     def gravitational_stiffness(self, b0: float) -> np.ndarray:
         """k_gy = W gamma / b0 per wheelset [N/m]."""

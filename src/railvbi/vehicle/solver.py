@@ -88,15 +88,36 @@ class VehicleGroup:
         self._H = H
         self._GH = None if H is None else integ.solve(H)  # Khat^-1 H
         self._heading: np.ndarray | None = None  # (n_steps + 2, N, n_wheelsets), row k at t_{k-1}
+        # saturating creep (docs/formulation.md §14.5): the creep forces T are interface unknowns
+        # acting through W_T; the creepages xi = Su^T u + Sv^T v + Sh psi_r at the end of the step
+        # are affine in the multipliers, xi = xi_free + S_eff^T Khat^-1 (W lam + W_T T) with
+        # S_eff = Su + a1 Sv (v_{n+1} = a1 du + (the part of the state at step n))
+        self.n_creep = int(getattr(model, "n_creep", 0))
+        self._xi_free: np.ndarray = np.zeros((self.count, self.n_creep))
+        if self.n_creep:
+            WT, Su, Sv = model.creep_load, model.creep_u_rows, model.creep_v_rows  # type: ignore[attr-defined]
+            a1 = params.a[1]
+            S_eff = Su + a1 * Sv
+            self.G_T = integ.solve(WT)  # Khat^-1 W_T
+            self.creep_blocks = (
+                model.W.T @ self.G_T,  # F_VT (n_c, n_T): contact displacements under T
+                S_eff.T @ self.G,  # X_lam (n_T, n_c): creepages under lam
+                S_eff.T @ self.G_T,  # X_T (n_T, n_T): creepages under T
+            )
+            self._SuT, self._SvT = np.ascontiguousarray(Su.T), np.ascontiguousarray(Sv.T)
+            self._SeffT = np.ascontiguousarray(S_eff.T)
+            self._Sh = model.creep_heading  # type: ignore[attr-defined]
+            self._creep_static = Su.T @ self.u_static
 
     def set_rail_heading(self, table: np.ndarray) -> None:
         """The rail's heading [rad] under each wheelset of each vehicle, (n_rows, N, n_wheelsets)
         with row k at t = (k - 1) dt (``railvbi.track.irregularity.rail_heading_table``); creep models
         only."""
-        if self._H is None:
+        if self._H is None and not self.n_creep:
             raise ValueError("a rail heading is an input of lateral creep only")
         table = np.asarray(table, dtype=float)
-        if table.ndim != 3 or table.shape[1:] != (self.count, self._H.shape[1]):
+        width = self._H.shape[1] if self._H is not None else self._Sh.shape[1]
+        if table.ndim != 3 or table.shape[1:] != (self.count, width):
             raise ValueError(f"rail heading table of shape {table.shape}")
         self._heading = table
 
@@ -137,12 +158,23 @@ class VehicleGroup:
         # creep: the rail's heading at t = 0 enters the equations of motion (the accelerations), not
         # the static state: a wheelset rolling at speed does not yaw with short-wave heading
         # (docs/formulation.md §14.1, "Initial state")
-        heading = None if self._heading is None else self._H @ self._heading[1].T  # (n, N)
+        heading = None
+        if self._heading is not None and self._H is not None:
+            heading = self._H @ self._heading[1].T  # (n, N)
+        self.T0 = np.zeros((self.count, self.n_creep))
         for i in range(self.count):
             du0 = sla.solve(S_mat, np.concatenate([np.zeros(n), r0[i] - self.rail_offset]))
             v0 = sla.solve(S_mat, np.concatenate([np.zeros(n), rate[i]]))[:n]
             du0 = du0[:n]
             load = self.load if heading is None else self.load + heading[:, i]
+            if self.n_creep:  # saturating creep: the creep forces of the initial creepages at the
+                # static wheel loads (the rail's heading at t = 0 enters xi_y)
+                xi0 = self._SuT @ (self.u_static + du0) + self._SvT @ v0
+                if self._heading is not None:
+                    xi0 = xi0 + self._Sh @ self._heading[1, i]
+                law = m.creep  # type: ignore[attr-defined]
+                self.T0[i] = law.wheel_forces(law.wheel_coefficients[1], xi0)
+                load = load + m.creep_load @ self.T0[i]  # type: ignore[attr-defined]
             x = sla.solve(D_mat, np.concatenate([load - m.C @ v0 - m.K @ du0, accel[i]]))
             self.S[i, :n], self.S[i, n : 2 * n], self.S[i, 2 * n :] = du0, v0, x[:n]
             lam[i] = x[n:]
@@ -168,20 +200,56 @@ class VehicleGroup:
         self._du_free = du
         d = batched_matvec(self._WT, self.S[:, : self.n_dof] + du)
         d += self.rail_offset
+        if self.n_creep:
+            n = self.n_dof
+            v_rest = self.S[:, n : 2 * n] * (1 - self.params.dt * self.params.gamma * self.params.a[2])
+            v_rest += self.S[:, 2 * n :] * (
+                self.params.dt * ((1 - self.params.gamma) - self.params.gamma * self.params.a[3])
+            )
+            xi = batched_matvec(self._SuT, self.S[:, :n] + du)
+            xi += batched_matvec(self._SvT, v_rest + self.params.a[1] * du)
+            xi += self._creep_static
+            if self._heading is not None:
+                xi += batched_matvec(self._Sh, self._heading[step + 1])
+            self._xi_free = xi
         return d
 
-    def advance(self, lam: np.ndarray) -> None:
-        """Back-substitute the contact forces ``lam`` (N, n_contacts) [N] and update."""
+    @property
+    def creepage_free(self) -> np.ndarray:
+        """Free creepages (N, n_T) [-] of the last ``predict`` (saturating creep; docs/formulation.md
+        §14.5): the creepages at the end of the step if no contact or creep force changed."""
+        return self._xi_free
+
+    def advance(self, lam: np.ndarray, T: np.ndarray | None = None) -> None:
+        """Back-substitute the contact forces ``lam`` (N, n_contacts) [N] (and the creep forces
+        ``T`` (N, n_T) [N] with saturating creep) and update."""
         du = self._du_free + batched_matvec(self.G, np.asarray(lam, float).reshape(self.count, -1))
+        if self.n_creep and T is not None:
+            du += batched_matvec(self.G_T, np.asarray(T, float).reshape(self.count, -1))
         self.S = self.integrator.update_stacked(self.S, du)
 
     def increment_rhs(self, i: int, step: int | None = None) -> np.ndarray:
         """R of ``Khat du = R + W lam`` of vehicle i at ``step`` (for the baselines)."""
         R = self.integrator.free_rhs(self.S[i], self.load, self.load)
-        h = None if step is None else self._heading_at(step)
-        if h is not None:
+        h = None if step is None or self._H is None else self._heading_at(step)
+        if h is not None and self._H is not None:
             R = R + self._H @ h[i]
         return R
+
+    def creepage_terms(self, i: int, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(xi0 (n_T,), S_eff (n_dof, n_T), W_T (n_dof, n_T)) of vehicle i at ``step`` (saturating
+        creep, for the coupled baseline): the creepages at the end of the step are
+        xi = xi0 + S_eff^T du, du = u_{n+1} - u_n, and W_T T is the load of the creep forces T."""
+        m, p = self.model, self.params
+        n = self.n_dof
+        s = self.S[i]
+        v_rest = (1 - p.dt * p.gamma * p.a[2]) * s[n : 2 * n] + p.dt * (
+            (1 - p.gamma) - p.gamma * p.a[3]
+        ) * s[2 * n :]
+        xi0 = self._SuT @ (self.u_static + s[:n]) + self._SvT @ v_rest
+        if self._heading is not None:
+            xi0 = xi0 + self._Sh @ self._heading[step + 1, i]
+        return xi0, self._SeffT.T, m.creep_load  # type: ignore[attr-defined]
 
     def commit(self, i: int, du: np.ndarray) -> None:
         """Accept the increment du of vehicle i (for the baselines)."""
@@ -254,14 +322,17 @@ class VehicleSolver:
         """
         return self._group.predict(step)[0]
 
-    def advance(self, lam: np.ndarray) -> None:
-        """Back-substitute this vehicle's contact forces ``lam`` [N] and update the state.
+    def advance(self, lam: np.ndarray, T: np.ndarray | None = None) -> None:
+        """Back-substitute this vehicle's contact forces ``lam`` [N] (and creep forces ``T`` [N]
+        with saturating creep) and update the state.
 
         Notes
         -----
         Previous call: ``predict`` for this step.
         """
-        self._group.advance(np.asarray(lam, float)[None, :])
+        self._group.advance(
+            np.asarray(lam, float)[None, :], None if T is None else np.asarray(T, float)[None, :]
+        )
 
     def commit(self, du: np.ndarray) -> None:
         """Accept the increment du = u_{n+1} - u_n of this step (also used by the baselines)."""

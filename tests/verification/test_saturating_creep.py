@@ -1,0 +1,170 @@
+"""Saturating, load-dependent creep as interface unknowns (docs/formulation.md §14.5): the
+Shen-Hedrick-Elkins law against its published closed form, Kalker's coefficients at the current
+load against Hertz's ellipse at that load, llm = coupled (the global Newton solves the same laws)
+and the friction bound on every wheel-step of the arch example."""
+
+from __future__ import annotations
+
+import copy
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from railvbi.analysis.run import run_scenario
+from railvbi.scenario.load import validate
+from railvbi.vehicle.creep import default_creep_coefficients, saturated_creep_forces
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_creep import box_girder_creep  # noqa: E402
+
+MU = 0.3
+ARCH = Path(__file__).resolve().parents[2] / "scenarios" / "arch-bridge-8-cars.toml"
+
+
+def she_closed_form(N: float, xi: np.ndarray, f: np.ndarray, mu: float) -> np.ndarray:
+    """Shen, Hedrick & Elkins (1983), written out here from the paper: the linear Kalker force
+    F_lin = -f xi, its magnitude F' = |F_lin|, the resultant
+
+        F_R = mu N [ F'/(mu N) - (F'/(mu N))^2 / 3 + (F'/(mu N))^3 / 27 ]   for F' <= 3 mu N
+        F_R = mu N                                                         for F' >  3 mu N
+
+    and the force F_lin scaled by F_R / F'."""
+    F_lin = -f * xi
+    Fp = float(np.hypot(*F_lin))
+    if Fp == 0.0:
+        return np.zeros(2)
+    u = Fp / (mu * N)
+    F_R = mu * N * (u - u**2 / 3 + u**3 / 27) if Fp <= 3 * mu * N else mu * N
+    return F_lin * F_R / Fp
+
+
+def test_shen_hedrick_elkins_matches_its_closed_form():
+    """Over creepages from 1e-6 to 1e-1 (linear range to full sliding), both signs, loads from 5 to
+    120 kN, the law of the solver equals the closed form above to 1e-12 of mu N, never exceeds mu
+    N and tends to mu N in full sliding; the derivatives dT/dxi and dT/dN equal central
+    differences to 1e-5 of the Jacobian's largest entry (plus the quotient's round-off)."""
+    rng = np.random.default_rng(3)
+    f0 = np.array([[9.0e6, 8.0e6]])
+    N0 = np.array([55e3])
+    for _ in range(300):
+        N = float(rng.uniform(5e3, 120e3))
+        xi = rng.choice([-1, 1], 2) * 10 ** rng.uniform(-6, -1, 2)
+        f = f0[0] * (N / N0[0]) ** (2 / 3)
+        T, dxi, dN = saturated_creep_forces(np.array([N]), xi[None], f0, N0, MU)
+        assert np.max(np.abs(T[0] - she_closed_form(N, xi, f, MU))) <= 1e-12 * MU * N
+        assert np.hypot(*T[0]) <= MU * N * (1 + 1e-14)
+        h = 1e-6 * np.abs(xi)
+        for a in range(2):
+            e = np.zeros(2)
+            e[a] = h[a]
+            Tp = saturated_creep_forces(np.array([N]), (xi + e)[None], f0, N0, MU)[0][0]
+            Tm = saturated_creep_forces(np.array([N]), (xi - e)[None], f0, N0, MU)[0][0]
+            fd = (Tp - Tm) / (2 * h[a])
+            roundoff = 1e-14 * MU * N / h[a]  # of the difference quotient itself
+            assert np.max(np.abs(fd - dxi[0, :, a])) <= 1e-5 * np.max(np.abs(dxi[0])) + roundoff
+        hN = 1e-6 * N
+        Tp = saturated_creep_forces(np.array([N + hN]), xi[None], f0, N0, MU)[0][0]
+        Tm = saturated_creep_forces(np.array([N - hN]), xi[None], f0, N0, MU)[0][0]
+        fd = (Tp - Tm) / (2 * hN)
+        assert np.max(np.abs(fd - dN[0])) <= 1e-6 * max(np.max(np.abs(fd)), 1e-3)
+    T = saturated_creep_forces(np.array([50e3]), np.array([[0.5, 0.0]]), f0, N0, MU)[0][0]
+    assert abs(np.hypot(*T) / (MU * 50e3) - 1) <= 1e-14  # full sliding: mu N
+
+
+def test_lifted_wheel_has_no_creep_force_and_none_is_linear():
+    """N <= 0 (lifted, or a bilateral contact in tension) gives T = 0 whatever the creepage; with
+    saturation "none" the force is -f xi, f at the current load."""
+    f0, N0 = np.array([[9.0e6, 8.0e6]] * 3), np.full(3, 55e3)
+    xi = np.array([[1e-3, -2e-3]] * 3)
+    T, dxi, dN = saturated_creep_forces(np.array([0.0, -1e3, 1e-9]), xi, f0, N0, MU)
+    assert np.all(T[:2] == 0.0) and np.all(dxi[:2] == 0.0)  # exact: no force is computed
+    assert np.hypot(*T[2]) <= MU * 1e-9 * (1 + 1e-14)
+    T, _, _ = saturated_creep_forces(np.array([20e3]), xi[:1], f0[:1], N0[:1], MU, "none")
+    f = f0[0] * (20e3 / 55e3) ** (2 / 3)
+    assert np.allclose(T[0], -f * xi[0], rtol=1e-13, atol=0.0)
+
+
+@pytest.mark.parametrize("N", [5e3, 20e3, 110e3])
+def test_kalker_coefficients_follow_the_load_through_hertzs_ellipse(N):
+    """f = f0 (N/N0)^{2/3} equals Kalker's coefficients of Hertz's ellipse computed at the load N
+    itself (``default_creep_coefficients``: the ellipse's semi-axes under N, then Kalker's table)
+    to 1e-9 (the ellipse's ratio does not change with the load)."""
+    N0 = 55e3
+    f0 = np.array(default_creep_coefficients(N0, 0.43))
+    direct = np.array(default_creep_coefficients(N, 0.43))
+    xi = np.array([[1e-7, 1e-7]])  # linear range: T = -f xi to 1e-7
+    T = saturated_creep_forces(np.array([N]), xi, f0[None], np.array([N0]), 1.0, "none")[0][0]
+    assert np.allclose(-T / xi[0], direct, rtol=1e-9, atol=0.0)
+
+
+def differences(a, b, skip=(".a",)) -> float:
+    """max over columns of max|a - b| / max|a| (columns ending in ``skip`` left out: the
+    accelerations of the massless rail DOFs are round-off)."""
+    worst = 0.0
+    for j, c in enumerate(a.columns):
+        if c.startswith("vehicle") and ".rail" in c and c.endswith(skip):
+            continue
+        scale = np.max(np.abs(a.data[:, j]))
+        if scale > 0:
+            worst = max(worst, float(np.max(np.abs(a.data[:, j] - b.data[:, j])) / scale))
+    return worst
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("vertical", ["rigid", "hertz"])
+def test_llm_equals_coupled_with_saturating_creep(vertical):
+    """Two trailers on the 3D box girder, 0.15 s, Shen-Hedrick-Elkins creep with rigid or Hertz
+    vertical contact: the llm step (one semismooth Newton on the contact and creep forces from the
+    step's F^V, F^B, d^V, d^B and the vehicles' creep blocks) equals the coupled baseline (Newton
+    on the global displacements with the same laws) to 1e-8 in every history column (measured
+    4e-11 with rigid and with Hertz contact)."""
+    runs = {}
+    for solver in ("llm", "coupled"):
+        raw = box_girder_creep(solver)
+        raw["run"]["duration"] = 0.15
+        raw["contact"].update(vertical=vertical, saturation="shen-hedrick-elkins")
+        runs[solver] = run_scenario(validate(raw, "she"))
+    assert runs["llm"].columns == runs["coupled"].columns
+    assert "vehicle0.wheelset1.L.Tx" in runs["llm"].columns
+    assert differences(runs["llm"], runs["coupled"]) <= 1e-8
+
+
+def arch_short(duration: float, **contact) -> dict:
+    """The arch example (8 trailers, 300 km/h, Hertz contact, creep) for ``duration`` s."""
+    from railvbi.scenario.load import read_raw
+
+    raw = copy.deepcopy(read_raw(ARCH))
+    raw["run"]["duration"] = duration
+    raw["contact"].update(contact)
+    return raw
+
+
+@pytest.mark.slow
+def test_arch_every_wheel_step_is_within_friction_and_lifted_wheels_carry_nothing():
+    """The arch example with a stiff series track spring (track_stiffness = 5e8 N/m, which makes
+    wheels lift off), Shen-Hedrick-Elkins creep, 0.3 s: on every wheel-step |T| <= mu N (to
+    round-off) and T = 0 exactly when the wheel is lifted; some wheel-steps lift and some
+    saturate beyond half of mu N, so both bounds are exercised."""
+    raw = arch_short(0.3, track_stiffness=5e8)
+    res = run_scenario(validate(raw, "arch", ARCH.parent))
+    idx = {c: i for i, c in enumerate(res.columns)}
+    lifted_steps, worst_ratio = 0, 0.0
+    n_wheels = 0
+    for c in res.columns:
+        if not c.endswith(".Tx"):
+            continue
+        n_wheels += 1
+        base = c[:-3]
+        N = res.data[:, idx[base + ".N"]]
+        T = np.hypot(res.data[:, idx[base + ".Tx"]], res.data[:, idx[base + ".Ty"]])
+        assert np.all(T <= MU * N * (1 + 1e-12)), base
+        lifted = res.data[:, idx[base + ".state"]] == 0.0  # exact: the state is 0.0 or 1.0
+        assert np.all(T[lifted] == 0.0), base  # exact: a lifted wheel's force is set to 0
+        lifted_steps += int(lifted.sum())
+        on = N > 0
+        worst_ratio = max(worst_ratio, float(np.max(T[on] / (MU * N[on]))))
+    assert n_wheels == 64
+    assert lifted_steps > 0
+    assert worst_ratio > 0.5
