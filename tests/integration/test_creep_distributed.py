@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from conftest import run_both_transports
+from conftest import railvbi, run_both_transports
 
 from railvbi.scenario.toml_text import dumps
 
@@ -27,3 +27,25 @@ def test_creep_zenoh_equals_inproc_bitwise(tmp_path):
     assert outs["zenoh"] == outs["inproc"]
     header = outs["inproc"].split(b"\n", 1)[0].decode()
     assert "vehicle0.rail1.y.u" in header and "vehicle0.wheelset1.Q_L" in header
+
+
+def test_saturating_creep_zenoh_equals_inproc_bitwise(tmp_path):
+    """The same run with Shen-Hedrick-Elkins creep and Hertz contact (the creep forces are
+    interface unknowns: the vehicles send their free creepages and, at step 0, their creep blocks;
+    the Solution carries the creep forces, schema v3), 0.2 s: the same histories.csv, byte for
+    byte, with the per-wheel columns; `railvbi replay --export` of the recording rebuilds it
+    byte for byte too (the creepages from the recorded free creepages and creep blocks)."""
+    raw = box_girder_creep()
+    raw["run"]["duration"] = 0.2
+    raw["contact"].update(vertical="hertz", saturation="shen-hedrick-elkins")
+    path = tmp_path / "she.toml"
+    path.write_text(dumps(raw), encoding="utf-8")
+    folders = run_both_transports(tmp_path, path)
+    outs = {tr: (out / "histories.csv").read_bytes() for tr, out in folders.items()}
+    assert outs["zenoh"] == outs["inproc"]
+    header = outs["inproc"].split(b"\n", 1)[0].decode()
+    assert "vehicle1.wheelset4.R.Ty" in header and "vehicle0.wheelset1.L.state" in header
+    exported = tmp_path / "exported"
+    p = railvbi("replay", folders["zenoh"] / "run.mcap", "--export", exported, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert (exported / "histories.csv").read_bytes() == outs["inproc"]

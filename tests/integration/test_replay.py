@@ -282,7 +282,13 @@ def test_verify_names_the_first_divergence(capsys, recorded, tmp_path, how):
                     lam = np.array(sol.lam)
                     lam[3] += 1.0
                     m["payload"] = Solution(
-                        sol.run_id, sol.step, sol.sender, sol.sim_time, lam=lam, uf=sol.uf
+                        sol.run_id,
+                        sol.step,
+                        sol.sender,
+                        sol.sim_time,
+                        lam=lam,
+                        uf=sol.uf,
+                        creep=sol.creep,
                     ).to_bytes()
                 else:  # one bit of the last byte: the exponent of the last uf value
                     p = bytearray(m["payload"])
@@ -663,3 +669,27 @@ def test_the_command_line_reports_a_bad_file_in_one_line(tmp_path):
     r = cli("replay", path, "--verify")
     assert r.returncode == 2, r.stdout + r.stderr
     assert r.stderr == f"railvbi: error: {path}: not an MCAP file (bad magic)\n"
+
+
+def test_a_log_of_the_previous_schema_version_is_refused_by_name(capsys, recorded, tmp_path):
+    """A run file whose messages carry schema version 2 (as railvbi wrote them before the creep
+    forces became interface unknowns, schema 3): `railvbi replay` (summary, --export, --verify)
+    exits 2 with one line naming the file and both versions, nothing written."""
+    from railvbi.distributed.messages import protobuf_class
+
+    def edit(msgs):
+        for m in msgs:
+            pb = protobuf_class(m["schema"]).FromString(m["payload"])
+            if pb.HasField("header"):
+                pb.header.schema_version = 2
+                m["payload"] = pb.SerializeToString()
+        return msgs
+
+    old = tmp_path / "v2.mcap"
+    rewrite(recorded / "run.mcap", old, edit)
+    for extra in ((), ("--export", tmp_path / "out"), ("--verify",)):
+        r = replay(capsys, old, *extra)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1, r.stderr
+        assert "v2.mcap" in lines[0] and "schema version 2" in lines[0] and "version 3" in lines[0]
+    assert not (tmp_path / "out").exists()

@@ -2,8 +2,8 @@
 decoding.
 
 The golden files tests/reference/messages/<SchemaName>-v<SCHEMA_VERSION>.bin hold the encoding of
-EXAMPLES below (the -v1 files beside them are the previous schema, kept for the record). They were
-written once with
+EXAMPLES below (the -v1 and -v2 files beside them are the previous schemas, kept for the record).
+They were written once with
 
     python tests/unit/test_messages.py --regenerate
 
@@ -104,6 +104,8 @@ def _examples() -> dict[str, Message]:
             u=_ramp(10, 1e-2),
             a=_ramp(10, 3.0),
             lam=_ramp(4, 7e4),
+            xi=_ramp(8, 1e-4),
+            creep_flexibility=_ramp(5, 1e-9),
         ),
         BridgeData(
             **head,
@@ -116,7 +118,7 @@ def _examples() -> dict[str, Message]:
             uy=_ramp(3, 1e-4),
             ay=[1e-300, -0.5, 0.0],
         ),
-        Solution(**head, sender="interface", lam=_ramp(8, 6e4), uf=_ramp(8, 1e-4)),
+        Solution(**head, sender="interface", lam=_ramp(8, 6e4), uf=_ramp(8, 1e-4), creep=_ramp(4, 3e3)),
         Control(
             **head,
             sender="interface",
@@ -378,6 +380,10 @@ BAD = {
     "wrong schema_version bytes": (
         _from_bytes(VehicleData, dataclasses.replace(VD, schema_version=SCHEMA_VERSION + 1).to_bytes()),
         f"schema_version {SCHEMA_VERSION + 1}, expected {SCHEMA_VERSION}",
+    ),
+    "previous schema_version (v2 golden bytes)": (
+        _from_bytes(VehicleData, (GOLDEN / "railvbi.v1.VehicleData-v2.bin").read_bytes()),
+        f"schema_version 2, expected {SCHEMA_VERSION}",
     ),
     "previous schema_version (v1 golden bytes)": (
         _from_bytes(VehicleData, (GOLDEN / "railvbi.v1.VehicleData-v1.bin").read_bytes()),

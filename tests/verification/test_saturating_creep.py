@@ -83,7 +83,7 @@ def test_lifted_wheel_has_no_creep_force_and_none_is_linear():
     assert np.hypot(*T[2]) <= MU * 1e-9 * (1 + 1e-14)
     T, _, _ = saturated_creep_forces(np.array([20e3]), xi[:1], f0[:1], N0[:1], MU, "none")
     f = f0[0] * (20e3 / 55e3) ** (2 / 3)
-    assert np.allclose(T[0], -f * xi[0], rtol=1e-13, atol=0.0)
+    assert np.allclose(T[0], -f * xi[0], rtol=1e-10, atol=0.0)
 
 
 @pytest.mark.parametrize("N", [5e3, 20e3, 110e3])

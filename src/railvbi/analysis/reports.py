@@ -71,6 +71,41 @@ def contact_summary(cols, data: np.ndarray, sc: Scenario) -> dict:
     return out
 
 
+def running_safety_criteria(cols, data: np.ndarray, sc: Scenario) -> tuple[list, dict]:
+    """The EN 14363-processed running-safety criteria of the run's car3d vehicles (Y/Q, sum Y,
+    dQ/Q0: ``railvbi.standards.en14363``) and the same quantities' raw per-sample maxima; ([],
+    {}) without car3d vehicles. Y per wheel is the ``Q_L``/``Q_R`` column (lateral), Q the
+    ``P_L``/``P_R`` column (vertical), sum Y the wheelset's ``H``."""
+    from railvbi.standards import en14363
+
+    train = sc.build_train()
+    index = {name: i for i, name in enumerate(cols)}
+    Q, Y, S, Q0, axle, wheels, wheelsets = [], [], [], [], [], [], []
+    for k, tv in enumerate(train.vehicles):
+        m = tv.model
+        if m.kind != "car3d":
+            continue
+        static = m.static_contact_forces
+        kinds = np.array(m.contact_kinds)
+        left, right = np.flatnonzero(kinds == "left"), np.flatnonzero(kinds == "right")
+        for i in range(1, 5):
+            base = f"vehicle{k}.wheelset{i}"
+            for side, col in (("L", left), ("R", right)):
+                Q.append(data[:, index[f"{base}.P_{side}"]])
+                Y.append(data[:, index[f"{base}.Q_{side}"]])
+                Q0.append(float(static[col[i - 1]]))
+                wheels.append({"vehicle": k, "wheelset": i, "side": side})
+            S.append(data[:, index[f"{base}.H"]])
+            axle.append(float(static[left[i - 1]] + static[right[i - 1]]))
+            wheelsets.append({"vehicle": k, "wheelset": i})
+    if not Q:
+        return [], {}
+    t = data[:, 0]
+    args = (t, np.column_stack(Q), np.column_stack(Y), np.column_stack(S), np.array(Q0))
+    criteria = en14363.running_safety(*args, np.array(axle), sc.run["speed"], wheels, wheelsets)
+    return criteria, en14363.raw_maxima(*args)
+
+
 def damping_report(sc: Scenario, model=None) -> dict:
     """summary.json ``damping``: how the bridge is damped (``statement``) and the resulting ratio
     of every mode used: all modes of a modal bridge; for a full 2D beam the modes up to the EN
@@ -171,8 +206,14 @@ def make_summary(
     """summary.json content; ``max_abs`` maps every history column but t to max |value|;
     ``damping`` states the bridge damping and the ratio of every mode used (``damping_report``).
     ``modal``: ``modal_reports`` already made (else made here from ``bridge_model``)."""
+    from railvbi.standards.criteria import to_json
+
     modal = modal if modal is not None else modal_reports(sc, bridge_model)
     max_abs = {c: float(np.max(np.abs(data[:, i]))) for i, c in enumerate(cols) if c != "t"}
+    criteria, raw = running_safety_criteria(cols, data, sc)
+    contact = contact_summary(cols, data, sc)
+    if raw:
+        contact["running_safety_raw"] = raw  # per-sample maxima, unprocessed (labelled raw)
     return {
         "railvbi_version": __version__,
         "scenario": sc.path,
@@ -191,7 +232,8 @@ def make_summary(
         "damping": modal["damping"],
         "en1991": modal["en1991"],
         "static_contact_forces": _static_forces(sc),
-        "contact": contact_summary(cols, data, sc),
+        "contact": contact,
+        "criteria": to_json(criteria),
     }
 
 

@@ -51,6 +51,8 @@ The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or
       repeated double u = 5;
       repeated double a = 6;
       repeated double lam = 7;
+      repeated double xi = 8;
+      repeated double creep_flexibility = 9;
     }
 
     message BridgeData {
@@ -68,6 +70,7 @@ The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or
       Header header = 1;
       repeated double lam = 2;
       repeated double uf = 3;
+      repeated double creep = 4;
     }
 
     message Control {
@@ -95,7 +98,8 @@ The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or
 Python side
 -----------
 One frozen dataclass per message type, with the ``Header`` fields flattened into it:
-``VehicleData(run_id, step, sender, sim_time, slot, d, flexibility, u, a, lam)``. The dataclass
+``VehicleData(run_id, step, sender, sim_time, slot, d, flexibility, u, a, lam, xi,
+creep_flexibility)``. The dataclass
 fields are the single definition of the schema: each carries its protobuf field number and type,
 and the descriptor, the listing above and the codec are derived from them. Repeated doubles are
 read-only 1-D float64 numpy arrays (copied on construction), repeated strings are tuples.
@@ -170,7 +174,7 @@ __all__ = [
     "validate_flexibility",
 ]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 PACKAGE = "railvbi.v1"
 PROTO_FILE = "railvbi/v1/messages.proto"
 
@@ -546,6 +550,12 @@ class VehicleData(Message):
     flexibility : interface flexibility F^V = W^T Khat^-1 W, row-major n_c x n_c [m/N]
     u, a : displacement and acceleration of each DOF [m or rad, m/s^2 or rad/s^2]
     lam : its contact forces (its slice of lam) [N]
+    xi : with saturating creep (docs/formulation.md §14.5), the free creepages of its wheels
+        (two per wheel, x then y) [-]; empty otherwise and at step 0
+    creep_flexibility : with saturating creep, at step 0 only: its constant creep blocks F_VT
+        (n_c x n_T) [m/N], X_lam (n_T x n_c) and X_T (n_T x n_T) [1/N], each row-major, one after
+        the other (``VehicleGroup.creep_blocks``), then its initial creep forces T0 (n_T) [N];
+        empty otherwise
     """
 
     SCHEMA_NAME: ClassVar[str] = "railvbi.v1.VehicleData"
@@ -556,6 +566,8 @@ class VehicleData(Message):
     u: np.ndarray = _pb(5, "repeated double")
     a: np.ndarray = _pb(6, "repeated double")
     lam: np.ndarray = _pb(7, "repeated double")
+    xi: np.ndarray = _pb(8, "repeated double")
+    creep_flexibility: np.ndarray = _pb(9, "repeated double")
 
 
 @dataclass(frozen=True, eq=False)
@@ -592,12 +604,15 @@ class Solution(Message):
 
     lam : contact forces at every contact (train order), on the vehicles [N]
     uf : displacement of the auxiliary contact points [m]
+    creep : with saturating creep (docs/formulation.md §14.5), the creep forces on every wheel
+        (global creep order: vehicles in train order, two per wheel, x then y) [N]; else empty
     """
 
     SCHEMA_NAME: ClassVar[str] = "railvbi.v1.Solution"
 
     lam: np.ndarray = _pb(2, "repeated double")
     uf: np.ndarray = _pb(3, "repeated double")
+    creep: np.ndarray = _pb(4, "repeated double")
 
 
 @dataclass(frozen=True, eq=False)

@@ -129,6 +129,7 @@ class Participant:
         self._log = log or (lambda text: None)
         train = scenario.build_train()
         self._n_c = train.n_constraints
+        self._n_T = sum(int(getattr(v.model, "n_creep", 0)) for v in train.vehicles)
         self._n_steps = scenario.n_steps(train)
         self._n_participants = sum(1 for v in train.vehicles if v.model.is_constrained) + 1
         self._bounds = size_bounds(scenario)
@@ -197,7 +198,7 @@ class Participant:
         self.ahead(2)
         finished = False
         last_solution = b""  # the payload of the Solution used last
-        lengths = {"lam": self._n_c, "uf": self._n_c}
+        lengths = {"lam": self._n_c, "uf": self._n_c, "creep": self._n_T}
         wait = self.timeouts.step + self.REPORT_GRACE
         while True:
             ev = self._next(q, wait, f"solution of step {self.step}")

@@ -41,15 +41,19 @@ def size_bounds(scenario) -> dict[str, int]:
     n_c = train.n_constraints
     n_mon = len(scenario.monitors) * len(scenario.monitor_components)
     vehicle = 0
+    n_T = 0  # saturating creep: two creep forces per wheel (docs/formulation.md §14.5)
     for k, v in enumerate(train.vehicles):
         if v.model.is_constrained:
             nc = train.slices[k].stop - train.slices[k].start
-            vehicle = max(vehicle, 8 * (nc + nc * nc + 2 * v.model.n_dof + nc))
+            nt = int(getattr(v.model, "n_creep", 0))
+            n_T += nt
+            creep = nt + 2 * nc * nt + nt * nt + nt
+            vehicle = max(vehicle, 8 * (nc + nc * nc + 2 * v.model.n_dof + nc + creep))
     participants = sum(1 for v in train.vehicles if v.model.is_constrained) + 1
     return {
         VehicleData.SCHEMA_NAME: vehicle + _SLACK,
         BridgeData.SCHEMA_NAME: 8 * (n_c + n_c * (n_c + 1) // 2 + 2 * n_mon) + 5 * n_c + _SLACK,
-        Solution.SCHEMA_NAME: 8 * 2 * n_c + _SLACK,
+        Solution.SCHEMA_NAME: 8 * (2 * n_c + n_T) + _SLACK,
         Start.SCHEMA_NAME: 8 * 3 * n_c + 80 * participants + _TEXT,
         Join.SCHEMA_NAME: _SLACK,
         JoinReply.SCHEMA_NAME: _TEXT,

@@ -27,7 +27,13 @@ class VehicleNode(Participant):
         model = train.vehicles[self.slot].model
         self.solver = VehicleSolver(model, self.scenario.integrator_params)
         self.dt = self.scenario.run["dt"]
-        if getattr(model, "heading_load", None) is not None:  # lateral creep: the rail's heading
+        self.n_creep = int(getattr(model, "n_creep", 0))  # saturating creep: T are interface unknowns
+        if self.n_creep:
+            from railvbi.interface.contact import build_creep_interface
+
+            creep = build_creep_interface(train)
+            self.creep_slice = creep.slices[self.slot] if creep is not None else slice(0, 0)
+        if getattr(model, "creep", None) is not None:  # lateral creep: the rail's heading
             from railvbi.track.irregularity import vehicle_rail_heading
 
             sc = self.scenario
@@ -50,7 +56,13 @@ class VehicleNode(Participant):
         """Static equilibrium on the rail under the wheels; step-0 message with F^V and lam0."""
         s = self.contacts
         self.lam0 = self.solver.initialize(start.r0[s], start.rate[s], start.accel[s])
-        return self._message(0, np.zeros(0), self.solver.flexibility.ravel(), self.lam0)
+        creep = self._EMPTY
+        if self.n_creep:  # the constant creep blocks and the initial creep forces
+            blocks = [b.ravel() for b in self.solver.creep_blocks]
+            creep = np.concatenate([*blocks, self.solver.initial_creep_forces.ravel()])
+        return VehicleData(
+            **self._fields(0, np.zeros(0), self.solver.flexibility.ravel(), self.lam0, creep)
+        )
 
     def data(self, step: int) -> VehicleData:
         """d^V for ``step`` (none after the last step) and the state at ``step - 1``."""
@@ -68,13 +80,13 @@ class VehicleNode(Participant):
         return self._fields(step, d, self._EMPTY, self._EMPTY)
 
     def advance(self, solution: Solution) -> None:
-        """Back-substitute this vehicle's contact forces."""
-        self.solver.advance(solution.lam[self.contacts])
+        """Back-substitute this vehicle's contact (and creep) forces."""
+        if self.n_creep:
+            self.solver.advance(solution.lam[self.contacts], solution.creep[self.creep_slice])
+        else:
+            self.solver.advance(solution.lam[self.contacts])
 
-    def _message(self, step, d, flexibility, lam) -> VehicleData:
-        return VehicleData(**self._fields(step, d, flexibility, lam))
-
-    def _fields(self, step, d, flexibility, lam) -> dict:
+    def _fields(self, step, d, flexibility, lam, creep_flexibility=_EMPTY) -> dict:
         u, a = self.solver.u_and_a()
         return dict(
             run_id=self.run_id,
@@ -87,4 +99,6 @@ class VehicleNode(Participant):
             u=u,
             a=a,
             lam=lam,
+            xi=self.solver.creepage_free if self.n_creep and d.size else self._EMPTY,
+            creep_flexibility=creep_flexibility,
         )

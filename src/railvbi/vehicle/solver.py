@@ -270,6 +270,21 @@ class VehicleSolver:
         self.u_static, self.lam_static = g.u_static, g.lam_static
         self.rail_offset, self.load = g.rail_offset, g.load
 
+    @property
+    def creep_blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(F_VT, X_lam, X_T): the constant creep blocks (saturating creep; ``VehicleGroup``)."""
+        return self._group.creep_blocks
+
+    @property
+    def initial_creep_forces(self) -> np.ndarray:
+        """The initial creep forces (n_T,) [N] (saturating creep; after ``initialize``)."""
+        return self._group.T0[0]
+
+    @property
+    def creepage_free(self) -> np.ndarray:
+        """The free creepages (n_T,) of the last ``predict`` (saturating creep)."""
+        return self._group.creepage_free[0]
+
     def set_rail_heading(self, table: np.ndarray) -> None:
         """The rail's heading [rad] under each wheelset, (n_rows, n_wheelsets), row k at
         t = (k - 1) dt (lateral creep only; ``VehicleGroup.set_rail_heading``)."""

@@ -241,12 +241,15 @@ class Inbox(NodeBase):
             slot = msg.slot
             nc = self.slices[slot].stop - self.slices[slot].start
             ndof = self.train.vehicles[slot].model.n_dof
+            nt = int(getattr(self.train.vehicles[slot].model, "n_creep", 0))
             lengths = {
                 "u": ndof,
                 "a": ndof,
                 "d": nc if stepping else 0,
                 "flexibility": nc * nc if step == 0 else 0,
                 "lam": nc if step == 0 else 0,
+                "xi": nt if stepping else 0,
+                "creep_flexibility": (2 * nc * nt + nt * nt + nt) if step == 0 else 0,
             }
         self._lengths_cache[key] = lengths
         return lengths

@@ -9,6 +9,7 @@ import numpy as np
 
 from railvbi.analysis.history import (
     add_contact_columns,
+    add_wheel_creep_columns,
     assemble_row,
     fill_wheel_columns,
     history_columns,
@@ -34,7 +35,13 @@ from railvbi.distributed.messages import (
 )
 from railvbi.distributed.participant import RunFailed
 from railvbi.errors import RunError
-from railvbi.interface.contact import ContactError, build_contact_law, solve_contact
+from railvbi.interface.contact import (
+    ContactError,
+    CreepStep,
+    build_contact_law,
+    build_creep_interface,
+    solve_contact,
+)
 from railvbi.interface.coordinator import contact_rail, initial_rail_rates
 from railvbi.interface.llm import assemble_vehicle_flexibility, solve_interface
 
@@ -129,6 +136,30 @@ class InterfaceNode(Admission, Inbox):
             lam[self.slices[s]] = init[f"vehicle{s}"].lam
         law = build_contact_law(sc.contact, self.train, lam)  # the same law as in process
         delta = law.offset.copy() if law is not None else None
+        # saturating creep (docs/formulation.md §14.5): the vehicles' creep blocks, as in process
+        creep = build_creep_interface(self.train)
+        n_T = 0 if creep is None else creep.n_unknowns
+        T = np.zeros(n_T)
+        xi_free = np.zeros(n_T)
+        creep_v: list[tuple[str, slice]] = []
+        blocks = None
+        if creep is not None:
+            F_VT, X_lam, X_T = np.zeros((self.n_c, n_T)), np.zeros((n_T, self.n_c)), np.zeros((n_T, n_T))
+            for s in self.vehicle_slots:
+                ts = creep.slices[s]
+                if ts is None:
+                    continue
+                nc, nt = self.slices[s].stop - self.slices[s].start, ts.stop - ts.start
+                cf = init[f"vehicle{s}"].creep_flexibility
+                parts = np.split(cf, np.cumsum([nc * nt, nt * nc, nt * nt]))
+                F_VT[self.slices[s], ts] = parts[0].reshape(nc, nt)
+                X_lam[ts, self.slices[s]] = parts[1].reshape(nt, nc)
+                X_T[ts, ts] = parts[2].reshape(nt, nt)
+                T[ts] = parts[3]
+                creep_v.append((f"vehicle{s}", ts))
+            blocks = (F_VT, X_lam, X_T)
+        TX = np.zeros((self.n_steps + 1, 2 * n_T))
+        TX[0, :n_T] = T
         cols = history_columns(self.train, sc.monitors, sc.monitor_components)
         data = np.empty((self.n_steps + 1, len(cols)))
         setup_s = time.perf_counter() - t_setup
@@ -146,6 +177,11 @@ class InterfaceNode(Admission, Inbox):
             # the critical path: this step's data -> its Solution, published at once
             for name, sl in v_slices:
                 dV[sl] = got[name].d
+            cs = None
+            if blocks is not None:
+                for name, ts in creep_v:
+                    xi_free[ts] = got[name].xi
+                cs = CreepStep(*blocks, xi_free, T)
             b = got["bridge"]
             FB = unpack_flexibility(b.flexibility_contacts, b.flexibility_upper, self.n_c)
             lam_before = lam
@@ -154,8 +190,11 @@ class InterfaceNode(Admission, Inbox):
                     lam, uf = solve_interface(FV, dV, FB, b.d, r_table[step], symmetric)
                 else:
                     lam, uf, delta = solve_contact(
-                        law, FV, dV, FB, b.d, r_table[step], lam, step, symmetric
+                        law, FV, dV, FB, b.d, r_table[step], lam, step, symmetric, cs
                     )
+                if cs is not None and cs.T is not None and cs.xi is not None:
+                    T = cs.T
+                    TX[step, :n_T], TX[step, n_T:] = cs.T, cs.xi
             except np.linalg.LinAlgError as exc:
                 if step > 1:  # a blow-up the guard has not seen yet is the better report
                     self._row(step - 1, got, lam_before, data[step - 1])
@@ -170,6 +209,7 @@ class InterfaceNode(Admission, Inbox):
                 sim_time=step * self.dt,
                 lam=lam,
                 uf=uf,
+                creep=T,
             )
             sol_pub.put(sol)
             self._record(k.solution, sol, step)
@@ -194,6 +234,7 @@ class InterfaceNode(Admission, Inbox):
         wall = time.perf_counter() - t0
         fill_wheel_columns(cols, data, self.train)
         cols, data = add_contact_columns(cols, data, self.train, sc.contact)
+        cols, data = add_wheel_creep_columns(cols, data, self.train, creep, TX)
         summary = make_summary(cols, data, sc, "llm", self.n_steps, wall, setup_s, modal=modal)
         summary.update(
             transport="zenoh",

@@ -120,6 +120,7 @@ def rebuild_histories(log: RunLog, scenario) -> Histories:
     """
     from railvbi.analysis.history import (
         add_contact_columns,
+        add_wheel_creep_columns,
         assemble_row,
         fill_wheel_columns,
         history_columns,
@@ -221,6 +222,7 @@ def rebuild_histories(log: RunLog, scenario) -> Histories:
     for k in slots:
         lam[slices[k]] = got[f"vehicle{k}"].lam
     rows.append(row(0, got, lam))
+    creep, blocks, TX = _creep_history(train, slices, slots, got, n_c)
     t_end, problem = t0, ""
     for step in range(1, n_steps + 1):
         sol = sols.get(step)
@@ -232,10 +234,47 @@ def rebuild_histories(log: RunLog, scenario) -> Histories:
             problem = f"no data of step {step + 1} from {missing} (the state at step {step})"
             break
         rows.append(row(step, got, np.asarray(sol.lam)))
+        if blocks is not None and creep is not None:  # the creepages as the interface made them
+            xi_free = np.zeros(creep.n_unknowns)
+            for k in slots:
+                ts = creep.slices[k]
+                item = vdata.get((k, step))
+                if ts is not None and item is not None:
+                    xi_free[ts] = item[0].xi
+            T = np.asarray(sol.creep)
+            TX.append(np.concatenate([T, xi_free + blocks[1] @ np.asarray(sol.lam) + blocks[2] @ T]))
         t_end = last
     data = fill_wheel_columns(cols, np.vstack(rows), train)
     cols, data = add_contact_columns(cols, data, train, scenario.contact)
+    if creep is not None:
+        cols, data = add_wheel_creep_columns(cols, data, train, creep, np.vstack(TX))
     return Histories(cols, data, n_steps, names, not problem, problem, t0, t_end, first_ns)
+
+
+def _creep_history(train, slices, slots, got: dict, n_c: int):
+    """Saturating creep (docs/formulation.md §14.5): the run's creep interface, the vehicles'
+    creep blocks (F_VT, X_lam, X_T) from their step-0 data, assembled as the interface assembles
+    them, and the list of creep rows (T, xi) started with the initial creep forces; (None, None,
+    []) without saturating creep."""
+    from railvbi.interface.contact import build_creep_interface
+
+    creep = build_creep_interface(train)
+    if creep is None:
+        return None, None, []
+    n_T = creep.n_unknowns
+    F_VT, X_lam, X_T = np.zeros((n_c, n_T)), np.zeros((n_T, n_c)), np.zeros((n_T, n_T))
+    T0 = np.zeros(n_T)
+    for k in slots:
+        ts = creep.slices[k]
+        if ts is None:
+            continue
+        nc, nt = slices[k].stop - slices[k].start, ts.stop - ts.start
+        parts = np.split(got[f"vehicle{k}"].creep_flexibility, np.cumsum([nc * nt, nt * nc, nt * nt]))
+        F_VT[slices[k], ts] = parts[0].reshape(nc, nt)
+        X_lam[ts, slices[k]] = parts[1].reshape(nt, nc)
+        X_T[ts, ts] = parts[2].reshape(nt, nt)
+        T0[ts] = parts[3]
+    return creep, (F_VT, X_lam, X_T), [np.concatenate([T0, np.zeros(n_T)])]
 
 
 def dropped_counts(log: RunLog) -> dict[str, int]:

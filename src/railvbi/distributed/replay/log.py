@@ -8,10 +8,12 @@ from pathlib import Path
 from typing import Any
 
 from railvbi.distributed.messages import (
+    SCHEMA_VERSION,
     Control,
     Message,
     MessageError,
     decode,
+    protobuf_class,
 )
 from railvbi.distributed.recording.reader import RunLog, read_run
 from railvbi.errors import InputError
@@ -74,7 +76,9 @@ def open_log(path) -> RunLog:
     ------
     ReplayError
         Status 2, with a one-line message naming the file: missing, a directory, unreadable,
-        not MCAP, or without the ``"railvbi.run"`` metadata (no run id).
+        not MCAP, without the ``"railvbi.run"`` metadata (no run id), or written with another
+        message schema version (``recorded_schema_version``): such a log is refused by name, not
+        read message by message.
     """
     p = Path(path)
     if not p.exists():
@@ -99,7 +103,28 @@ def open_log(path) -> RunLog:
             f"{p}: no railvbi run metadata (record 'railvbi.run' with a run_id); "
             "not a run file written by `railvbi run --transport zenoh`?"
         )
+    version = recorded_schema_version(log)
+    if version is not None and version != SCHEMA_VERSION:
+        written = log.metadata.get("railvbi_version") or "an older railvbi"
+        raise ReplayError(
+            f"{p}: recorded with message schema version {version} (railvbi {written}); this "
+            f"railvbi reads schema version {SCHEMA_VERSION} only: replay it with the railvbi that "
+            "wrote it"
+        )
     return log
+
+
+def recorded_schema_version(log: RunLog) -> int | None:
+    """The schema version in the header of the log's first railvbi message (None: no message
+    decodes; the header is read with the standard protobuf class, which parses every version)."""
+    for m in log.messages:
+        try:
+            pb = protobuf_class(m.schema_name).FromString(m.payload)
+        except Exception:  # noqa: BLE001 - a damaged or foreign message: look at the next one
+            continue
+        if pb.HasField("header"):
+            return int(pb.header.schema_version)
+    return None
 
 
 def decode_message(log: RunLog, index: int) -> Message:
