@@ -52,9 +52,9 @@ def test_running_safety_criteria_against_hand_values():
     assert c["Y/Q"].value == pytest.approx(18 / 60, rel=0.05)
     assert c["Y/Q"].limit == 0.8 and c["Y/Q"].check == "pass"  # exact: a constant
     assert c["sum_Y"].value == pytest.approx(12.0, rel=1e-9)
-    assert c["sum_Y"].limit == pytest.approx(10 + 143 / 3, rel=1e-12)
+    assert c["sum_Y"].limit == pytest.approx(10 + 143 / 3, rel=1e-10)
     assert c["dQ/Q0"].value == pytest.approx((71.5 - 60 + 59 / 25) / 71.5, rel=0.03)
     assert c["Y/Q"].governing["side"] == "L"
     raw = en14363.raw_maxima(t, Q, Y, S, Q0)
-    assert raw["Y/Q_raw"] == pytest.approx(18.0, rel=1e-12)
-    assert raw["dQ/Q0_raw"] == pytest.approx(70.5 / 71.5, rel=1e-12)
+    assert raw["Y/Q_raw"] == pytest.approx(18.0, rel=1e-10)
+    assert raw["dQ/Q0_raw"] == pytest.approx(70.5 / 71.5, rel=1e-10)

@@ -30,6 +30,7 @@ of the step: the subsystems are not solved again. A step that does not converge 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,6 +132,24 @@ class CreepInterface:
     mu: float
     saturation: str
     slices: tuple[slice | None, ...]
+    contact_slices: tuple[slice | None, ...] = ()  # the contacts of each vehicle (None: no creep)
+
+    @functools.cached_property
+    def groups(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The creep vehicles grouped by size: per group (contact indices (n_v, n_c), creep
+        indices (n_v, n_t), the local contact of each wheel (n_t // 2,)) for the batched
+        elimination of the creep unknowns in the Newton step (``_newton_creep``)."""
+        by_size: dict[tuple[int, int], list[tuple[slice, slice]]] = {}
+        for t, c in zip(self.slices, self.contact_slices, strict=True):
+            if t is not None and c is not None:
+                by_size.setdefault((c.stop - c.start, t.stop - t.start), []).append((c, t))
+        out = []
+        for members in by_size.values():
+            ci = np.array([np.arange(c.start, c.stop) for c, _ in members])
+            ti = np.array([np.arange(t.start, t.stop) for _, t in members])
+            local = self.wheel_contact[ti[0, ::2] // 2] - ci[0, 0]
+            out.append((ci, ti, local))
+        return out
 
     @property
     def n_unknowns(self) -> int:
@@ -152,6 +171,7 @@ def build_creep_interface(train) -> CreepInterface | None:
     f0: list[np.ndarray] = []
     N0: list[np.ndarray] = []
     slices: list[slice | None] = []
+    contact_slices: list[slice | None] = []
     mu, law_name = 0.3, "none"
     start = 0
     for tv, s in zip(train.vehicles, train.slices, strict=True):
@@ -159,6 +179,7 @@ def build_creep_interface(train) -> CreepInterface | None:
         n_T = int(getattr(m, "n_creep", 0))
         if not n_T:
             slices.append(None)
+            contact_slices.append(None)
             continue
         law = m.creep
         f, n0 = law.wheel_coefficients
@@ -167,11 +188,18 @@ def build_creep_interface(train) -> CreepInterface | None:
         N0.append(n0)
         mu, law_name = float(law.friction), law.saturation
         slices.append(slice(start, start + n_T))
+        contact_slices.append(s)
         start += n_T
     if not wheel:
         return None
     return CreepInterface(
-        np.array(wheel, int), np.vstack(f0), np.concatenate(N0), mu, law_name, tuple(slices)
+        np.array(wheel, int),
+        np.vstack(f0),
+        np.concatenate(N0),
+        mu,
+        law_name,
+        tuple(slices),
+        tuple(contact_slices),
     )
 
 
@@ -383,13 +411,16 @@ class CreepStep:
     order: F_VT (n_c, n_T) [m/N] the contact displacements under the creep forces, X_lam
     (n_T, n_c) and X_T (n_T, n_T) [1/N] the creepages under the contact and creep forces (all
     three constant, from the vehicles), xi_free (n_T,) [-] the free creepages of the step,
-    T_start (n_T,) [N] the previous step's creep forces; the solve sets T [N] and xi [-]."""
+    T_start (n_T,) [N] the previous step's creep forces, ``before`` the contact and creep forces
+    of the step before it (the Newton then starts from the linear extrapolation 2 z_n - z_{n-1},
+    which saves about one iteration a step); the solve sets T [N] and xi [-]."""
 
     F_VT: np.ndarray
     X_lam: np.ndarray
     X_T: np.ndarray
     xi_free: np.ndarray
     T_start: np.ndarray
+    before: tuple[np.ndarray, np.ndarray] | None = None  # (lam, T) one step before the start
     T: np.ndarray | None = None
     xi: np.ndarray | None = None
 
@@ -420,12 +451,14 @@ def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam,
     hertz = law.mode == HERTZ
     lin = ~hertz
     diag = np.diag(A).copy()
-    n_c, n_T = lam.size, cr.n_unknowns
+    n_c = lam.size
     T = np.array(cs.T_start, float)
+    if cs.before is not None:  # linear extrapolation of the last two steps
+        lam = 2.0 * lam - cs.before[0]
+        T = 2.0 * T - cs.before[1]
     scale = law.scale
     phi, gp, dxi, dN = _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag)
     merit = 0.5 * float(phi @ phi)
-    J = np.zeros((n_c + n_T, n_c + n_T))
     for _ in range(MAX_ITERATIONS):
         z_max = max(np.max(np.abs(lam)), np.max(np.abs(T), initial=0.0))
         if np.max(np.abs(phi)) <= law.tolerance * max(z_max, scale):
@@ -437,19 +470,8 @@ def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam,
             return lam, T
         dP = np.zeros(n_c)
         dP[hertz] = 1.5 * law.C[hertz] * np.sqrt(gp[hertz])
-        J[:n_c, :n_c] = A / diag[:, None]
-        J[:n_c, n_c:] = cs.F_VT / diag[:, None]
-        h = np.flatnonzero(hertz)
-        J[h, :n_c] = dP[h, None] * A[h]
-        J[h, h] += 1.0
-        J[h, n_c:] = dP[h, None] * cs.F_VT[h]
-        # creep rows: dT/dxi is block diagonal (2 x 2 per wheel): its products row by row
-        J[n_c:, :n_c] = -_block2(dxi, cs.X_lam)
-        J[n_c + np.arange(n_T), np.repeat(cr.wheel_contact, 2)] -= dN.ravel()
-        J[n_c:, n_c:] = -_block2(dxi, cs.X_T)
-        J[n_c + np.arange(n_T), n_c + np.arange(n_T)] += 1.0
-        d, info = _dgesv(J, -phi)[2:]
-        if info != 0:
+        d = _creep_direction(cr, A, cs, diag, hertz, dP, dxi, dN, phi)
+        if d is None:
             break
         t = 1.0
         while True:
@@ -466,6 +488,50 @@ def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam,
         f"contact solve: no convergence at step {step} after {MAX_ITERATIONS} Newton iterations "
         f"({where}: residual {abs(phi[worst]):.3g} N)"
     )
+
+
+def _creep_direction(cr, A, cs, diag, hertz, dP, dxi, dN, phi) -> np.ndarray | None:
+    """The Newton direction d of ``_newton_creep`` (J d = -Phi), the creep unknowns eliminated
+    vehicle by vehicle: with J = [[J_cc, J_cT], [J_Tc, J_TT]] and J_TT, J_cT, J_Tc block diagonal
+    over the vehicles (their creep forces act on their own contacts only),
+
+        (J_cc - J_cT J_TT^-1 J_Tc) d_c = -Phi_c + J_cT J_TT^-1 Phi_T,   d_T = -J_TT^-1 (Phi_T + J_Tc d_c)
+
+    with the vehicles' small J_TT solved together (numpy's batched LU) and one LU (dgesv) of the
+    n_c x n_c Schur complement; None if a matrix is singular."""
+    n_c = A.shape[0]
+    h = np.flatnonzero(hertz)
+    scale = 1.0 / diag  # row scaling of the contact rows: 1/A_jj (rigid, linear), P' (hertz)
+    scale[h] = dP[h]
+    S = A * scale[:, None]
+    S[h, h] += 1.0
+    rhs = -phi[:n_c].copy()
+    elim = []
+    for ci, ti, local in cr.groups:
+        nv, nt = ti.shape
+        F = cs.F_VT[ci[:, :, None], ti[:, None, :]] * scale[ci][:, :, None]  # J_cT (nv, nc, nt)
+        Dx = dxi[ti[:, ::2] // 2]  # (nv, nt/2, 2, 2)
+        Xl = cs.X_lam[ti[:, :, None], ci[:, None, :]]  # (nv, nt, nc)
+        XT = cs.X_T[ti[:, :, None], ti[:, None, :]]
+        Jtc = -_block2(Dx.reshape(-1, 2, 2), Xl.reshape(-1, Xl.shape[2])).reshape(Xl.shape)
+        Jtc[:, np.arange(nt), np.repeat(local, 2)] -= dN[ti // 2, np.arange(nt) % 2]
+        Jtt = np.eye(nt) - _block2(Dx.reshape(-1, 2, 2), XT.reshape(-1, nt)).reshape(XT.shape)
+        rT = -phi[n_c + ti]  # (nv, nt)
+        try:
+            Y = np.linalg.solve(Jtt, np.concatenate([Jtc, rT[:, :, None]], axis=2))
+        except np.linalg.LinAlgError:
+            return None
+        S[ci[:, :, None], ci[:, None, :]] -= F @ Y[:, :, :-1]
+        rhs[ci] -= (F @ Y[:, :, -1:])[:, :, 0]
+        elim.append((ci, ti, Y))
+    dc, info = _dgesv(S, rhs)[2:]
+    if info != 0:
+        return None
+    d = np.empty(phi.size)
+    d[:n_c] = dc
+    for ci, ti, Y in elim:
+        d[n_c + ti] = Y[:, :, -1] - (Y[:, :, :-1] @ dc[ci][:, :, None])[:, :, 0]
+    return d
 
 
 def _block2(D: np.ndarray, X: np.ndarray) -> np.ndarray:

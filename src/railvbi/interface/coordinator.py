@@ -114,6 +114,7 @@ class Simulation:
         self.creep: CreepInterface | None = build_creep_interface(train)
         self.n_T = 0 if self.creep is None else self.creep.n_unknowns
         self.T = np.zeros(self.n_T)  # creep forces [N] (global creep order)
+        self._creep_before: tuple[np.ndarray, np.ndarray] | None = None  # the step before
         self.xi = np.zeros(self.n_T)  # creepages [-]
         self.creep_blocks = self._assemble_creep_blocks()
         # per group: the global creep unknowns of its members (in member order)
@@ -187,7 +188,8 @@ class Simulation:
         dB, FB = self.bridge.predict(step)
         cs = None
         if self.creep_blocks is not None:
-            cs = CreepStep(*self.creep_blocks, self.gather_creepages(), self.T)
+            cs = CreepStep(*self.creep_blocks, self.gather_creepages(), self.T, self._creep_before)
+            self._creep_before = (self.lam, self.T)
         if self.law is None:
             lam, _ = solve_interface(self.FV, dV, FB, dB, self.r_table[step], self.symmetric)
         else:

@@ -158,6 +158,7 @@ class InterfaceNode(Admission, Inbox):
                 T[ts] = parts[3]
                 creep_v.append((f"vehicle{s}", ts))
             blocks = (F_VT, X_lam, X_T)
+        before: tuple[np.ndarray, np.ndarray] | None = None  # (lam, T) of the step before
         TX = np.zeros((self.n_steps + 1, 2 * n_T))
         TX[0, :n_T] = T
         cols = history_columns(self.train, sc.monitors, sc.monitor_components)
@@ -181,7 +182,8 @@ class InterfaceNode(Admission, Inbox):
             if blocks is not None:
                 for name, ts in creep_v:
                     xi_free[ts] = got[name].xi
-                cs = CreepStep(*blocks, xi_free, T)
+                cs = CreepStep(*blocks, xi_free, T, before)
+                before = (lam, T)
             b = got["bridge"]
             FB = unpack_flexibility(b.flexibility_contacts, b.flexibility_upper, self.n_c)
             lam_before = lam
