@@ -318,7 +318,8 @@ def test_creep_scenario_digest_differs_from_rigid():
 
 def test_modes_hunting_prints_the_critical_speed(tmp_path, capsys, hunting):
     """`railvbi modes --hunting --json` reports, per car3d, the critical speed of
-    ``stability.critical_speed`` with the scenario's conicity; the text form prints it in km/h."""
+    ``stability.critical_speed`` with the scenario's conicity and the margin of the scenario's
+    speed to it; the text form prints it in km/h and the margin in m/s."""
     import json
 
     from railvbi.cli import main
@@ -330,5 +331,11 @@ def test_modes_hunting_prints_the_critical_speed(tmp_path, capsys, hunting):
     report = json.loads(capsys.readouterr().out)["hunting"]
     assert [h["index"] for h in report] == [0, 1]
     assert report[0]["critical_speed_m_s"] == hunting.critical_speed
+    # the scenario's speed (60 m/s) and its margin to the critical speed
+    assert report[0]["speed_m_s"] == 60.0  # exact: the scenario's value
+    assert report[0]["margin_m_s"] == pytest.approx(hunting.critical_speed - 60.0, rel=1e-10)
+    assert report[0]["speed_fraction"] == pytest.approx(60.0 / hunting.critical_speed, rel=1e-10)
     assert main(["modes", str(path), "--hunting", "--count", "1"]) == 0
-    assert f"{hunting.critical_speed * 3.6:.1f} km/h" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert f"{hunting.critical_speed * 3.6:.1f} km/h" in text
+    assert f"(margin {hunting.critical_speed - 60.0:.2f} m/s)" in text

@@ -50,7 +50,10 @@ def _rigid_lateral(sc: Scenario, k: int, model: VehicleModel) -> VehicleModel:
 def hunting_report(sc: Scenario) -> list[dict]:
     """Linear critical (hunting) speed of every car3d of ``sc`` on rigid track, with the creep
     settings of ``[contact]`` (conicity, creep_coefficients; docs/formulation.md §14.4), whether or not
-    the run itself uses creep. Vehicles with equal parameters are analysed once."""
+    the run itself uses creep. Vehicles with equal parameters are analysed once. Each entry also
+    gives the scenario's speed and its margin to the critical speed: ``speed_m_s``,
+    ``margin_m_s`` = critical - speed (negative: above it) and ``speed_fraction`` = speed /
+    critical (None where no critical speed was found)."""
     from railvbi.scenario.schema import CONTACT, validate_table
     from railvbi.vehicle.car3d import Car3dParams
     from railvbi.vehicle.stability import critical_speed
@@ -74,7 +77,17 @@ def hunting_report(sc: Scenario) -> list[dict]:
                 "bracket_m_s": list(res.bracket),
                 "conicity": contact["conicity"],
             }
-        out.append({"index": k, **done[p]})
+        vc = done[p]["critical_speed_m_s"]
+        speed = float(sc.run["speed"])
+        out.append(
+            {
+                "index": k,
+                **done[p],
+                "speed_m_s": speed,
+                "margin_m_s": None if vc is None else vc - speed,
+                "speed_fraction": None if vc is None else speed / vc,
+            }
+        )
     return out
 
 

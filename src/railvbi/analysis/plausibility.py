@@ -43,6 +43,15 @@ STEPS_PER_AXLE_PERIOD = 10  # fewer: the axle-passage frequency v / d is resolve
 MIN_AXLE_GAP = 1.0  # [m]: less than a wheel diameter between two vehicles' contacts
 
 
+STEPS_PER_CONTACT_PERIOD = 10  # fewer: the wheel-on-rail (Hertz) mode is integrated poorly
+
+
+CRITICAL_SPEED_FRACTION = 0.9  # above: the hunting mode is barely damped (lateral creep)
+
+
+PASSING_BAND = 1.2  # the wheel-track mode within [f_min / 1.2, 1.2 f_max] of v / wavelength
+
+
 RANGES = {
     "mass-per-length": (1.0e3, 1.0e5, "kg/m", "t/m instead of kg/m?", ""),
     "bending-stiffness": (1.0e7, 1.0e13, "N m^2", "kN m^2 or MN m^2?", ""),
@@ -271,6 +280,8 @@ def plausibility(sc: Scenario) -> list[Finding]:
         ):
             if c.get(name) is not None:
                 out += _range(key, f"contact.{name}", c[name], name.replace("_", " "))
+    out += _contact_modes(sc, train)
+    out += _critical_speeds(sc, train)
     if irr["kind"] == "sine":
         out += _range("irregularity-amplitude", "irregularity.amplitude", irr["amplitude"])
     if irr["kind"] == "file":
@@ -316,6 +327,118 @@ def _vehicle_frequencies(sc: Scenario, train) -> list[Finding]:
             out += _range(
                 "vehicle-frequency", key, min(elastic), f"vehicle's lowest frequency (vehicle {k})"
             )
+    return out
+
+
+def contact_mode_frequency(sc: Scenario, model) -> float | None:
+    """The wheel-on-rail mode [Hz] of ``model`` under compliant vertical contact: the mass a
+    wheel's contact moves, m = 1 / (w^T M^-1 w) (w its column of W; for a car3d wheel the
+    wheelset's mass and roll inertia, 1 / (1/m_w + b0^2 / I_x)), on the Hertz spring linearized at
+    the static wheel load, k_H = 1.5 C_H^{2/3} P0^{1/3}, in series with the track spring k_t:
+    f = sqrt(k / m) / 2 pi. None for rigid contact or a massless wheel."""
+    from railvbi.interface.contact import hertz_constant, linear_stiffness
+
+    c = sc.contact
+    if c["vertical"] == "rigid" or not model.is_constrained:
+        return None
+    d = np.diag(model.M)
+    n_w = 1.0 if model.kind == "car3d" else 2.0
+    radius = c["wheel_radius"] or getattr(model, "r0", None) or 0.46
+    C_H = c["hertz_constant"] or hertz_constant(radius, c["rail_head_radius"])
+    P0 = model.static_contact_forces
+    best = None
+    for j, kind in enumerate(model.kinds):
+        w = model.W[:, j]
+        on = w != 0.0
+        if kind != "z" or np.any(d[on] <= 0.0):
+            continue
+        m = 1.0 / float(np.sum(w[on] ** 2 / d[on]))  # M is diagonal for every model here
+        k = n_w * linear_stiffness(C_H, P0[j] / n_w)
+        if c["track_stiffness"]:
+            k = 1.0 / (1.0 / k + 1.0 / (n_w * c["track_stiffness"]))
+        f = math.sqrt(k / m) / (2 * math.pi)
+        best = f if best is None else max(best, f)
+    return best
+
+
+def _contact_modes(sc: Scenario, train) -> list[Finding]:
+    """``contact-steps``: the wheel-on-rail mode has fewer than 10 steps per period;
+    ``contact-resonance``: it falls on the irregularity's passing frequencies v / wavelength."""
+    out: list[Finding] = []
+    if sc.contact["vertical"] == "rigid":
+        return out
+    dt, v = sc.run["dt"], sc.run["speed"]
+    freqs = [f for tv in train.vehicles if (f := contact_mode_frequency(sc, tv.model)) is not None]
+    if not freqs:
+        return out
+    f = max(freqs)
+    if 1.0 / (f * dt) < STEPS_PER_CONTACT_PERIOD:
+        out.append(
+            Finding(
+                "contact-steps",
+                "run.dt",
+                f"the wheel-on-rail (Hertz) mode at {f:.3g} Hz has {1 / (f * dt):.2g} steps per "
+                f"period at dt = {dt:g} s (its period comes out long, its response damped); "
+                f"{STEPS_PER_CONTACT_PERIOD} or more need "
+                f"dt <= {1 / (STEPS_PER_CONTACT_PERIOD * f):.2g} s",
+            )
+        )
+    irr = sc.irregularity
+    if irr["kind"] == "psd":
+        lo, hi = v / irr["wavelength_max"], v / irr["wavelength_min"]
+        f_low = min(freqs)
+        if lo / PASSING_BAND <= f_low <= hi * PASSING_BAND:
+            key = "contact.track_stiffness" if sc.contact["track_stiffness"] else "contact.vertical"
+            out.append(
+                Finding(
+                    "contact-resonance",
+                    key,
+                    f"the wheel-track mode at {f_low:.3g} Hz falls on the irregularity's passing "
+                    f"frequencies v / wavelength ({lo:.3g} to {hi:.3g} Hz at {v:g} m/s): expect "
+                    "large wheel-load swings and lift-off",
+                )
+            )
+    return out
+
+
+def _critical_speeds(sc: Scenario, train) -> list[Finding]:
+    """``critical-speed``: with lateral creep, a car3d runs above 90 % of its linear critical
+    (hunting) speed (``railvbi.vehicle.stability.critical_speed``, once per distinct preset)."""
+    out: list[Finding] = []
+    c = sc.contact
+    if c["lateral"] != "creep":
+        return out
+    from railvbi.vehicle import stability
+
+    v = sc.run["speed"]
+    seen: dict[bytes, float | None] = {}
+    coefficients = tuple(c["creep_coefficients"]) if c["creep_coefficients"] else None
+    for k, tv in enumerate(train.vehicles):
+        p = getattr(tv.model, "params", None)
+        if tv.model.kind != "car3d" or p is None:
+            continue
+        ident = repr(p).encode()
+        if ident not in seen:
+            try:
+                with np.errstate(all="ignore"):
+                    r = stability.critical_speed(
+                        p, c["conicity"], coefficients, bracket=(1.0, max(300.0, 2 * v))
+                    )
+                seen[ident] = r.critical_speed
+            except (ValueError, np.linalg.LinAlgError, ArithmeticError):
+                seen[ident] = None
+            vc = seen[ident]
+            if vc is not None and v > CRITICAL_SPEED_FRACTION * vc:
+                out.append(
+                    Finding(
+                        "critical-speed",
+                        "run.speed",
+                        f"{v:g} m/s is {100 * v / vc:.0f} % of vehicle {k}'s linear critical "
+                        f"(hunting) speed {vc:.4g} m/s at conicity {c['conicity']:g}: its hunting "
+                        "mode is barely damped and dominates the lateral response (yaw dampers, a "
+                        "lower conicity or a lower speed)",
+                    )
+                )
     return out
 
 

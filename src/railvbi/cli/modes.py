@@ -91,6 +91,8 @@ def run(args) -> int:
         else:
             print(
                 f"{where}: linear critical speed {h['critical_speed_m_s']:.2f} m/s "
-                f"({h['critical_speed_km_h']:.1f} km/h), hunting at {h['frequency_hz']:.2f} Hz"
+                f"({h['critical_speed_km_h']:.1f} km/h), hunting at {h['frequency_hz']:.2f} Hz; "
+                f"the scenario's {h['speed_m_s']:g} m/s is {100 * h['speed_fraction']:.0f} % of it "
+                f"(margin {h['margin_m_s']:.2f} m/s)"
             )
     return 0
