@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 
@@ -206,14 +206,17 @@ def fill_wheel_columns(columns, data: np.ndarray, train: Train) -> np.ndarray:
     return data
 
 
-WHEEL_CREEP_COLUMNS = ("N", "Tx", "Ty", "xi_x", "xi_y", "state")
+WHEEL_CREEP_COLUMNS = ("N", "Tx", "Ty", "Fflange", "xi_x", "xi_y", "state")
 
 
 def add_wheel_creep_columns(columns, data: np.ndarray, train: Train, creep, TX: np.ndarray):
     """With saturating creep (docs/formulation.md §14.5), per wheel the columns
     ``vehicle<k>.wheelset<i>.<L|R>.<q>``, q in N (normal load [N], the wheel's vertical contact
     force, 0 when lifted), Tx, Ty (longitudinal and lateral creep force on the wheel [N]), xi_x,
-    xi_y (creepages [-]), state (1 tread contact, 0 lifted), appended after the other columns.
+    xi_y (creepages [-]), Fflange (the lateral flange force on the wheel's flange [N], >= 0; 0
+    without flange contact), state (2 tread and flange contact, 1 tread, 0 lifted), appended
+    after the other columns; with flange contact the ``Q_L``/``Q_R`` (and ``QP_L``/``QP_R``)
+    columns are rewritten as each wheel's own lateral force (``wheel_lateral_forces``).
     ``creep``: the run's ``CreepInterface`` (None: unchanged); ``TX`` (rows, 2 n_T): the creep
     forces then the creepages of every recorded step (global creep order)."""
     if creep is None:
@@ -225,14 +228,45 @@ def add_wheel_creep_columns(columns, data: np.ndarray, train: Train, creep, TX: 
     for k, (tv, t) in enumerate(zip(train.vehicles, creep.slices, strict=True)):
         if t is None:
             continue
-        m = tv.model
-        for w, j in enumerate(getattr(m, "creep_wheel_contact", ())):
-            name = f"vehicle{k}.wheelset{w // 2 + 1}.{'LR'[w % 2]}"
+        m = cast(Any, tv.model)  # a Car3dModel with saturating creep
+        n_w = 2 * len(m.creep.f11)  # the wheels; flange pairs (if any) follow them
+        has_flange = len(m.creep_wheel_contact) > n_w
+        for w, j in enumerate(m.creep_wheel_contact[:n_w]):
+            i, side = w // 2 + 1, "LR"[w % 2]
+            name = f"vehicle{k}.wheelset{i}.{side}"
             N = np.maximum(data[:, index[f"vehicle{k}.contact{j}.force"]], 0.0)
             c = t.start + 2 * w
+            F = T[:, t.start + 2 * n_w + w] if has_flange else np.zeros(N.size)
+            state = (N > 0.0).astype(float) + ((N > 0.0) & (F > 0.0))
             new_cols += [f"{name}.{q}" for q in WHEEL_CREEP_COLUMNS]
-            new += [N, T[:, c], T[:, c + 1], xi[:, c], xi[:, c + 1], (N > 0.0).astype(float)]
+            new += [N, T[:, c], T[:, c + 1], F, xi[:, c], xi[:, c + 1], state]
+            if has_flange:
+                Y = wheel_lateral_force(m, side, N, T[:, c + 1], F, data, index, k, i)
+                data[:, index[f"vehicle{k}.wheelset{i}.Q_{side}"]] = Y
+                P_bar = m.static_contact_forces[j]
+                data[:, index[f"vehicle{k}.wheelset{i}.QP_{side}"]] = np.abs(Y) / np.maximum(
+                    N, 0.01 * P_bar
+                )
     return list(columns) + new_cols, np.column_stack([data, *new])
+
+
+def wheel_lateral_force(m, side: str, N, Ty, F, data, index, k: int, i: int) -> np.ndarray:
+    """Y of one wheel [N] (+y), with saturating creep and flange contact: its lateral creep force,
+    its flange force (-F left, +F right) and the lateral component of its tread's normal force,
+    tilted inward by the cone angle tan d0 = gamma and by the wheelset's roll gamma e / b0 on the
+    cone (left -N (gamma + gamma e / b0), right +N (gamma - gamma e / b0)); so the static -+ N tan d0
+    is in Y (EN 14363's Y). The dynamics keep, for the normal forces' lateral components, the
+    gravitational stiffness W gamma / b0 at the static axle load W (docs/formulation.md §14.6)."""
+    law = m.creep
+    gamma, b0 = law.conicity, m.b0
+    e = (
+        data[:, index[f"vehicle{k}.wheelset{i}.y.u"]]
+        + m.r0 * data[:, index[f"vehicle{k}.wheelset{i}.roll.u"]]
+        - data[:, index[f"vehicle{k}.rail{i}.y.u"]]
+    )
+    if side == "L":
+        return Ty - F - N * (gamma + gamma * e / b0)
+    return Ty + F + N * (gamma - gamma * e / b0)
 
 
 CONTACT_COLUMNS = ("state", "delta")

@@ -37,7 +37,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from railvbi.errors import RunError
-from railvbi.vehicle.creep import saturated_creep_forces
+from railvbi.vehicle.creep import flange_forces, saturated_creep_forces
 
 LAWS = ("rigid", "hertz-linear", "hertz")
 LATERAL_LAWS = ("rigid", "creep")
@@ -46,6 +46,7 @@ RIGID, LINEAR, HERTZ = 0, 1, 2
 STEEL_E = 2.1e11  # Young's modulus of wheel and rail steel [Pa]
 STEEL_NU = 0.3  # Poisson's ratio of steel [-]
 MAX_ITERATIONS = 100  # Newton iterations per step
+STALL_FLOOR = 1e3  # creep Newton: a stalled line search is converged within this x the bound
 
 _dposv = sla.lapack.dposv
 _dgesv = sla.lapack.dgesv  # LU: lateral creep makes F^V non-symmetric
@@ -133,6 +134,9 @@ class CreepInterface:
     saturation: str
     slices: tuple[slice | None, ...]
     contact_slices: tuple[slice | None, ...] = ()  # the contacts of each vehicle (None: no creep)
+    flange: np.ndarray | None = None  # per (pseudo-)wheel: True for a wheelset's flange pair
+    flange_clearance: float = 0.0  # [m]
+    flange_stiffness: float = 0.0  # [N/m]
 
     @functools.cached_property
     def groups(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -159,9 +163,19 @@ class CreepInterface:
     def forces(self, N: np.ndarray, xi: np.ndarray):
         """(T (n_T,), dT/dxi (n_w, 2, 2), dT/dN (n_w, 2)) from the normal loads N of the wheels'
         contacts (n_w,) and the creepages (n_T,) (``creep.saturated_creep_forces``)."""
-        T, dxi, dN = saturated_creep_forces(
-            N, np.reshape(xi, (-1, 2)), self.f0, self.N0, self.mu, self.saturation
+        xi = np.reshape(xi, (-1, 2))
+        if self.flange is None or not self.flange.any():
+            T, dxi, dN = saturated_creep_forces(N, xi, self.f0, self.N0, self.mu, self.saturation)
+            return T.ravel(), dxi, dN
+        fl = self.flange
+        T = np.zeros(xi.shape)
+        dxi = np.zeros((*xi.shape, 2))
+        dN = np.zeros(xi.shape)
+        w = ~fl
+        T[w], dxi[w], dN[w] = saturated_creep_forces(
+            N[w], xi[w], self.f0[w], self.N0[w], self.mu, self.saturation
         )
+        T[fl], dxi[fl] = flange_forces(xi[fl], self.flange_clearance, self.flange_stiffness)
         return T.ravel(), dxi, dN
 
 
@@ -172,6 +186,8 @@ def build_creep_interface(train) -> CreepInterface | None:
     N0: list[np.ndarray] = []
     slices: list[slice | None] = []
     contact_slices: list[slice | None] = []
+    flange: list[np.ndarray] = []
+    clearance, stiffness = 0.0, 0.0
     mu, law_name = 0.3, "none"
     start = 0
     for tv, s in zip(train.vehicles, train.slices, strict=True):
@@ -183,9 +199,13 @@ def build_creep_interface(train) -> CreepInterface | None:
             continue
         law = m.creep
         f, n0 = law.wheel_coefficients
+        n_fl = len(m.creep_wheel_contact) - f.shape[0]  # flange pseudo-wheels after the wheels
         wheel.extend(s.start + j for j in m.creep_wheel_contact)
-        f0.append(f)
-        N0.append(n0)
+        f0.append(np.vstack([f, np.ones((n_fl, 2))]))
+        N0.append(np.concatenate([n0, np.ones(n_fl)]))
+        flange.append(np.concatenate([np.zeros(f.shape[0], bool), np.ones(n_fl, bool)]))
+        if n_fl:
+            clearance, stiffness = float(law.flange_clearance), float(law.flange_stiffness)
         mu, law_name = float(law.friction), law.saturation
         slices.append(slice(start, start + n_T))
         contact_slices.append(s)
@@ -200,6 +220,9 @@ def build_creep_interface(train) -> CreepInterface | None:
         law_name,
         tuple(slices),
         tuple(contact_slices),
+        np.concatenate(flange),
+        clearance,
+        stiffness,
     )
 
 
@@ -459,9 +482,14 @@ def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam,
     scale = law.scale
     phi, gp, dxi, dN = _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag)
     merit = 0.5 * float(phi @ phi)
+    stalled = False
     for _ in range(MAX_ITERATIONS):
         z_max = max(np.max(np.abs(lam)), np.max(np.abs(T), initial=0.0))
-        if np.max(np.abs(phi)) <= law.tolerance * max(z_max, scale):
+        bound = law.tolerance * max(z_max, scale)
+        # converged; or the full Newton step found no descent within FLOOR x the bound (the kinks of
+        # the flange and saturation laws at the round-off level: a semismooth Newton can stall
+        # there, a few 1e-7 N from a 1e-12 bound on 1e5 N)
+        if np.max(np.abs(phi)) <= (STALL_FLOOR * bound if stalled else bound):
             lifted = hertz & (gp <= 0.0)
             lam[lifted] = 0.0  # lifted: exactly no force (and so no creep force)
             if lifted.any():
@@ -481,6 +509,7 @@ def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam,
             if merit_t <= (1.0 - 1e-4 * t) * merit or t < 1e-8:
                 break
             t *= 0.5
+        stalled = t < 1.0  # the full Newton step did not descend
         lam, T, phi, gp, dxi, dN, merit = lam_t, T_t, phi_t, gp_t, dxi_t, dN_t, merit_t
     worst = int(np.argmax(np.abs(phi)))
     where = law.labels[worst] if worst < n_c else f"creep unknown {worst - n_c}"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -350,6 +351,13 @@ def _apply_creep(contact: dict, run: dict, vehicles: list[dict], file: str) -> N
             "creep_coefficients": None if coefficients is None else tuple(coefficients),
             "saturation": contact["saturation"],
             "rail_head_radius": contact["rail_head_radius"],
+            "flange": None
+            if contact["saturation"] == "none"
+            else (
+                contact["flange_clearance"],
+                contact["flange_stiffness"],
+                math.radians(contact["flange_angle"]),
+            ),
         }
 
 

@@ -250,6 +250,11 @@ CONTACT = {  # [contact]: the wheel-rail contact law (docs/formulation.md §13; 
     "conicity": Field("float", 0.2, gt=0.0, le=1.0),
     "creep_coefficients": Field("floats", None, gt=0.0),
     "saturation": Field("str", "shen-hedrick-elkins", choices=("shen-hedrick-elkins", "none")),
+    # flange contact (with a saturation law; docs/guide/contact.md): the nominal S1002 wheelset in
+    # 1435 mm gauge (5 mm a side), S1002's flange angle, an assumed lateral stiffness
+    "flange_clearance": Field("float", 0.005, gt=0.0),
+    "flange_angle": Field("float", 70.0, gt=0.0, lt=90.0),
+    "flange_stiffness": Field("float", 1.0e8, gt=0.0),
 }
 
 

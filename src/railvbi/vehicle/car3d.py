@@ -422,6 +422,7 @@ def with_creep(
     creep_coefficients: tuple[float, float] | None = None,
     saturation: str = "none",
     rail_head_radius: float = RAIL_HEAD_RADIUS,
+    flange: tuple[float, float, float] | None = None,
 ) -> Car3dModel:
     """The rigid-lateral ``model`` with each wheelset's lateral constraint replaced by Kalker's
     linear creep law at ``speed`` [m/s] (``railvbi.vehicle.creep``, docs/formulation.md §14).
@@ -432,6 +433,8 @@ def with_creep(
     [N] per wheel; default from Hertz's ellipse under each wheelset's mean static wheel load (the
     rolling radius on a rail crown of transverse radius ``rail_head_radius`` [m]) and Kalker's
     table. The static wheel loads, the vertical columns and the offsets are unchanged.
+    ``flange`` = (clearance [m], stiffness [N/m], angle [rad]): flange contact, with a saturation
+    law only (``_with_interface_creep``).
     """
     if model.creep is not None:
         raise ValueError("the model has creep already")
@@ -439,7 +442,7 @@ def with_creep(
         raise ValueError(f"saturation {saturation!r} is not implemented")
     if saturation != "none":
         return _with_interface_creep(
-            model, speed, conicity, friction, creep_coefficients, saturation, rail_head_radius
+            model, speed, conicity, friction, creep_coefficients, saturation, rail_head_radius, flange
         )
     n0 = model.n_dof
     names = model.dof_names + RAIL_DOFS
@@ -489,6 +492,7 @@ def _with_interface_creep(
     creep_coefficients: tuple[float, float] | None,
     saturation: str,
     rail_head_radius: float,
+    flange: tuple[float, float, float] | None = None,
 ) -> Car3dModel:
     """``with_creep`` for a saturation law: the creep forces become interface unknowns
     (docs/formulation.md §14.5). The rail DOFs and the lateral columns are those of the linear
@@ -499,11 +503,23 @@ def _with_interface_creep(
 
     and the creepages are xi_y = g^T v / V - e_psi^T u + psi_r (both wheels) and
     xi_x = -+ (b0 e_psi^T v / V + gamma g^T u / r0), the linear law's (§14.1): with
-    T = -f xi (f11, f22) the forces are those of ``creep_matrices``."""
+    T = -f xi (f11, f22) the forces are those of ``creep_matrices``.
+
+    ``flange`` (clearance c, stiffness k, angle): per wheelset two more unknowns, the flange forces
+    F_L, F_R >= 0 (docs/formulation.md §14.6) on the approaches s = (e, -e) of the left and right
+    flange to their rails (e = g^T u), F = k max(s - c, 0), acting through -g (left: it pushes the
+    wheelset to the right) and +g: a "pseudo-wheel" per wheelset after the eight wheels."""
     base = with_creep(model, speed, conicity, friction, creep_coefficients, "none", rail_head_radius)
     if base.creep is None:  # pragma: no cover - with_creep sets it
         raise AssertionError("with_creep gave no creep law")
     law = dataclasses.replace(base.creep, saturation=saturation)
+    if flange is not None:
+        law = dataclasses.replace(
+            law,
+            flange_clearance=float(flange[0]),
+            flange_stiffness=float(flange[1]),
+            flange_angle=float(flange[2]),
+        )
     n = base.n_dof
     index = {name: i for i, name in enumerate(base.dof_names)}
     b0, r0, V, gamma = model.b0, model.r0, float(speed), float(conicity)
@@ -512,10 +528,11 @@ def _with_interface_creep(
     Kg[: model.n_dof, : model.n_dof] = K
     k_gy = law.gravitational_stiffness(b0)
     n_ws = len(law.f11)
-    WT = np.zeros((n, 4 * n_ws))
-    Su = np.zeros((n, 4 * n_ws))
-    Sv = np.zeros((n, 4 * n_ws))
-    Sh = np.zeros((4 * n_ws, n_ws))
+    n_T = 4 * n_ws + (2 * n_ws if flange is not None else 0)
+    WT = np.zeros((n, n_T))
+    Su = np.zeros((n, n_T))
+    Sv = np.zeros((n, n_T))
+    Sh = np.zeros((n_T, n_ws))
     kinds = np.array(model.contact_kinds)
     left, right = np.flatnonzero(kinds == "left"), np.flatnonzero(kinds == "right")
     wheel_contact = []
@@ -534,6 +551,13 @@ def _with_interface_creep(
             Sv[:, cy] = g / V
             Sh[cy, i] = 1.0
             wheel_contact.append(int((left if side == 0 else right)[i]))
+    if flange is not None:
+        for i in range(n_ws):
+            g = _creep_g(n, index, i, r0)
+            c = 4 * n_ws + 2 * i
+            WT[:, c], WT[:, c + 1] = -g, g  # left flange pushes to -y, right to +y
+            Su[:, c], Su[:, c + 1] = g, -g  # approaches e, -e
+            wheel_contact.append(int(left[i]))  # (no load dependence: dF/dN = 0)
     return dataclasses.replace(
         base,
         C=np.pad(model.C, ((0, n - model.n_dof), (0, n - model.n_dof))),

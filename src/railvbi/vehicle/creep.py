@@ -73,6 +73,28 @@ def she_factor(beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return eps, deps
 
 
+# flange contact defaults (docs/guide/contact.md "Flange contact"): the nominal S1002 wheelset
+# (back-to-back 1360 mm, flange thickness 32.5 mm) in standard gauge 1435 mm leaves
+# (1435 - 1360 - 2 x 32.5) / 2 = 5 mm a side; S1002's flange angle is about 70 degrees; the
+# lateral flange-rail stiffness (rail head and fastening, in series with the flange's Hertz
+# contact) of the order of 1e8 N/m is an assumption (status: unconfirmed)
+FLANGE_CLEARANCE = 0.005  # [m]
+FLANGE_ANGLE_DEG = 70.0  # [deg]
+FLANGE_STIFFNESS = 1.0e8  # [N/m]
+
+
+def flange_forces(gap: np.ndarray, clearance: float, stiffness: float):
+    """Flange forces F = k max(s - c, 0) [N] (n, 2) on the lateral approach s (n, 2) [m] of each
+    flange to its rail (left: e, right: -e) and their derivatives dF/ds (n, 2, 2) (diagonal)."""
+    s = np.asarray(gap, float)
+    on = s > clearance
+    F = np.where(on, stiffness * (s - clearance), 0.0)
+    d = np.zeros((*s.shape, 2))
+    d[..., 0, 0] = np.where(on[..., 0], stiffness, 0.0)
+    d[..., 1, 1] = np.where(on[..., 1], stiffness, 0.0)
+    return F, d
+
+
 def saturated_creep_forces(
     N: np.ndarray,
     xi: np.ndarray,
@@ -220,6 +242,19 @@ class CreepLaw:
     f22: tuple[float, ...]
     axle_load: tuple[float, ...]
     saturation: str = "none"
+    # flange contact (with a saturation law, docs/formulation.md §14.6): the lateral gap between
+    # wheel flange and rail [m], the flange-rail contact stiffness [N/m] and the flange angle [rad]
+    flange_clearance: float | None = None
+    flange_stiffness: float = 0.0
+    flange_angle: float = 0.0
+
+    @property
+    def nadal_limit(self) -> float | None:
+        """Nadal's flange-climb limit (tan d - mu) / (1 + mu tan d) [-] at the flange angle d."""
+        if self.flange_clearance is None:
+            return None
+        t = math.tan(self.flange_angle)
+        return (t - self.friction) / (1 + self.friction * t)
 
     @property
     def wheel_coefficients(self) -> tuple[np.ndarray, np.ndarray]:
@@ -233,9 +268,12 @@ class CreepLaw:
         """Creep forces (n_T,) [N] in the order (wheel, x|y) from the wheel loads N (n_wheels,)
         [N] and the creepages xi (n_T,) [-] (``saturated_creep_forces``)."""
         f0, N0 = self.wheel_coefficients
-        T, _, _ = saturated_creep_forces(
-            N, np.reshape(xi, (-1, 2)), f0, N0, self.friction, self.saturation
-        )
+        xi = np.reshape(xi, (-1, 2))
+        n_w = f0.shape[0]
+        T, _, _ = saturated_creep_forces(N, xi[:n_w], f0, N0, self.friction, self.saturation)
+        if xi.shape[0] > n_w and self.flange_clearance is not None:  # flange pairs after the wheels
+            F, _ = flange_forces(xi[n_w:], self.flange_clearance, self.flange_stiffness)
+            T = np.vstack([T, F])
         return T.ravel()
 
     def gravitational_stiffness(self, b0: float) -> np.ndarray:
