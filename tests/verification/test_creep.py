@@ -273,6 +273,12 @@ def test_rigid_lateral_is_the_default_and_keeps_31_dofs():
         (lambda r: r["contact"].update(friction=2.0), "contact.friction"),
         (lambda r: r["contact"].update(creep_coefficients=[1e7]), "contact.creep_coefficients"),
         (lambda r: r["contact"].update(saturation="vermeulen"), "contact.saturation"),
+        (lambda r: r["contact"].update(saturation="polach"), "contact.saturation"),
+        (lambda r: r["contact"].update(flange_clearance=0.0), "contact.flange_clearance"),
+        (lambda r: r["contact"].update(flange_clearance=-0.005), "contact.flange_clearance"),
+        (lambda r: r["contact"].update(flange_angle=0.0), "contact.flange_angle"),
+        (lambda r: r["contact"].update(flange_angle=90.0), "contact.flange_angle"),
+        (lambda r: r["contact"].update(flange_stiffness=0.0), "contact.flange_stiffness"),
     ],
 )
 def test_bad_creep_settings_are_refused_naming_the_key(change, key):

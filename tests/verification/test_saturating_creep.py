@@ -168,3 +168,125 @@ def test_arch_every_wheel_step_is_within_friction_and_lifted_wheels_carry_nothin
     assert n_wheels == 64
     assert lifted_steps > 0
     assert worst_ratio > 0.5
+
+
+def pushed_trailer(P: float, seconds: float, ramp: float):
+    """One trailer (Shen-Hedrick-Elkins creep, flange contact, conicity 0.2) at 30 m/s on straight
+    rigid track (it stays before the bridge, no irregularity), pushed by a lateral force on its car
+    body that grows linearly from 0 to P [N] over ``ramp`` [s] and then stays (quasi-static: a step
+    load would set the car body swaying on its secondary suspension for tens of seconds); returns
+    the Simulation after ``seconds``."""
+    from railvbi.analysis.run import build_simulation
+
+    raw = box_girder_creep()
+    raw["run"].update(speed=30.0, duration=seconds, integrator="newmark")
+    raw["vehicles"][0].update(position=-30.0 * seconds - 10.0, repeat=1)
+    raw["irregularity"] = {"kind": "none"}
+    raw["contact"].update(saturation="shen-hedrick-elkins", vertical="rigid")
+    sc = validate(raw, "pushed")
+    train = sc.build_train()
+    sim = build_simulation(sc, train, sc.n_steps(train))
+    sim.initialize()
+    group = sim.groups[0][0]
+    f = np.zeros(group.n_dof)
+    f[group.model.dof_names.index("body.y")] = P
+    n_ramp = int(round(ramp / sc.run["dt"]))
+    for step in range(1, sc.n_steps(train) + 1):
+        if step <= n_ramp:
+            group.add_constant_load(f / n_ramp)
+        sim.step_llm(step)
+    return sim
+
+
+@pytest.mark.slow
+def test_pushed_wheelsets_balance_the_push_by_creep_and_flange_forces():
+    """A trailer at 30 m/s pushed sideways on its car body by a force raised over 8 s to 200 kN
+    (more than its wheels' creep can carry at mu N, 0.3 x 562 kN) and held: at 14 s every
+    wheelset runs against its left flange, nearly steady (lateral velocities below 1e-4 m/s),
+    and the rail forces balance the push by
+    the statics of the whole car (d'Alembert: with the inertia of its slow residual sway): the
+    lateral forces on the four wheelsets, sum over i of (T_y,L + T_y,R - W gamma e / b0 - F_L +
+    F_R), plus P equal the sum of m a_y over its seven bodies, and their yaw moment about the car's
+    centre, sum of x_i (...) - b0 (T_x,L - T_x,R), equals the sum of x_b m_b a_y,b + I_z,b psi''_b
+    (the push acts at the centre); every left flange carries F = k_f (e - c) > 0, the right ones
+    nothing, and |T| <= mu N everywhere."""
+    P = 200e3
+    sim = pushed_trailer(P, 14.0, 8.0)
+    group = sim.groups[0][0]
+    m = group.model
+    idx = {n: i for i, n in enumerate(m.dof_names)}
+    u, v = group.u[0], group.S[0, m.n_dof : 2 * m.n_dof]
+    law = m.creep
+    T = sim.T.reshape(-1, 2)  # 8 wheels (x, y), then 4 flange pairs (L, R)
+    b0, r0, gamma = m.b0, m.r0, law.conicity
+    x_ws = (
+        np.array([1, 1, -1, -1]) * m.params.half_bogie_spacing
+        + np.array([1, -1, 1, -1]) * m.params.half_wheelbase
+    )
+    lateral, moment = 0.0, 0.0
+    for i in range(4):
+        ws = f"wheelset{i + 1}"
+        assert abs(v[idx[f"{ws}.y"]]) < 1e-4
+        e = u[idx[f"{ws}.y"]] + r0 * u[idx[f"{ws}.roll"]] - u[idx[f"rail{i + 1}.y"]]
+        (TxL, TyL), (TxR, TyR) = T[2 * i], T[2 * i + 1]
+        FL, FR = T[8 + i]
+        k_gy = law.axle_load[i] * gamma / b0
+        Fy = TyL + TyR - k_gy * e - FL + FR
+        lateral += Fy
+        moment += x_ws[i] * Fy - b0 * (TxL - TxR)
+        assert FL == pytest.approx(law.flange_stiffness * (e - law.flange_clearance), rel=1e-9)
+        assert FL > 0.0
+        assert FR == 0.0  # exact: the right flange stays clear (pushed to the left)
+        N = sim.lam[[3 * i, 3 * i + 1]]
+        assert np.hypot(TxL, TyL) <= law.friction * N[0] * (1 + 1e-12)
+        assert np.hypot(TxR, TyR) <= law.friction * N[1] * (1 + 1e-12)
+    a = group.a[0]
+    x_body = {"body": 0.0, "bogie1": m.params.half_bogie_spacing, "bogie2": -m.params.half_bogie_spacing}
+    x_body.update({f"wheelset{i + 1}": float(x_ws[i]) for i in range(4)})
+    ma, ia = 0.0, 0.0
+    for body, xb in x_body.items():
+        j, jz = idx[f"{body}.y"], idx[f"{body}.yaw"]
+        ma += m.M[j, j] * a[j]
+        ia += xb * m.M[j, j] * a[j] + m.M[jz, jz] * a[jz]
+    print(f"rail forces {lateral:.7g} N + P, m a {ma:.4g} N; yaw {moment:.4g}, {ia:.4g} N m")
+    assert lateral + P == pytest.approx(ma, abs=1e-6 * P)
+    assert moment == pytest.approx(ia, abs=1e-6 * P * m.params.half_bogie_spacing)
+
+
+@pytest.mark.slow
+def test_past_the_critical_speed_hunting_is_a_bounded_limit_cycle_in_the_flangeway():
+    """A trailer at 80 m/s, 1.2 times its linear critical speed (66.5 m/s at conicity 0.2), on
+    straight rigid track with the German-low alignment: with the linear law the hunting grows
+    until the state guard stops the run (at 1.7 s, a contact force beyond 100 times the static
+    one); with Shen-Hedrick-Elkins creep and flange contact it settles into a bounded
+    limit cycle: every wheelset reaches its flanges, |e| stays within the clearance plus the
+    flange's compliance (c + max F / k_f), and the amplitude of the last 1.5 s is not larger than
+    that of the 1.5 s before (no divergence)."""
+    raw = box_girder_creep()
+    seconds = 6.0
+    raw["run"].update(speed=80.0, duration=seconds)
+    raw["vehicles"][0].update(position=-80.0 * seconds - 10.0, repeat=1)
+    raw["irregularity"]["components"] = ["alignment"]
+    from railvbi.analysis.state_guard import StateDiverged
+
+    raw["contact"].update(saturation="none", vertical="rigid")
+    with pytest.raises(StateDiverged, match="blew up"):
+        run_scenario(validate(copy.deepcopy(raw), "hunting-linear"))
+    raw["contact"].update(saturation="shen-hedrick-elkins")
+    res = run_scenario(validate(raw, "hunting"))
+    idx = {c: i for i, c in enumerate(res.columns)}
+    t = res.data[:, 0]
+    c, k = 0.005, 1.0e8
+    for i in range(1, 5):
+        base = f"vehicle0.wheelset{i}"
+        e = (
+            res.data[:, idx[f"{base}.y.u"]]
+            + 0.43 * res.data[:, idx[f"{base}.roll.u"]]
+            - res.data[:, idx[f"vehicle0.rail{i}.y.u"]]
+        )
+        F = np.maximum(res.data[:, idx[f"{base}.L.Fflange"]], res.data[:, idx[f"{base}.R.Fflange"]])
+        assert F.max() > 0.0, base  # the hunting reaches the flanges
+        assert np.max(np.abs(e)) <= c + F.max() / k + 1e-9, base
+        late = np.max(np.abs(e[t > seconds - 1.5]))
+        before = np.max(np.abs(e[(t > seconds - 3.0) & (t <= seconds - 1.5)]))
+        assert late <= 1.05 * before, (base, late, before)

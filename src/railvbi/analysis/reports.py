@@ -24,6 +24,21 @@ def contact_summary(cols, data: np.ndarray, sc: Scenario) -> dict:
     index = {name: i for i, name in enumerate(cols)}
     t = data[:, 0]
     out: dict = {"vertical": c["vertical"], "lateral": c["lateral"], "limits": dict(SAFETY_LIMITS)}
+    if c["lateral"] == "creep":
+        out["saturation"] = c["saturation"]
+        out["friction"] = c["friction"]
+    if c["lateral"] == "creep" and c["saturation"] != "none":
+        import math
+
+        t, mu = math.tan(math.radians(c["flange_angle"])), c["friction"]
+        out["flange"] = {
+            "clearance_m": c["flange_clearance"],
+            "angle_deg": c["flange_angle"],
+            "stiffness_N_m": c["flange_stiffness"],
+            "nadal_limit": (t - mu) / (1 + mu * t),
+            "nadal_source": "Nadal (1908): flange climb when Y/Q > (tan d - mu) / (1 + mu tan d), "
+            "d the flange angle, mu the friction coefficient",
+        }
     if c["vertical"] != "rigid":
         out["tolerance"] = c["tolerance"]
         out["track_stiffness"] = c["track_stiffness"] or 0.0

@@ -214,6 +214,14 @@ class VehicleGroup:
             self._xi_free = xi
         return d
 
+    def add_constant_load(self, f: np.ndarray) -> None:
+        """Add the constant load ``f`` (n_dof,) [N, N m] to every vehicle of the group from the
+        next step on (after ``initialize``: the vehicles start in equilibrium without it; a step
+        load for verification, e.g. a wheelset pushed laterally)."""
+        f = np.asarray(f, float)
+        self.load = self.load + f
+        self._c = self._c + self.integrator.solve(f)
+
     @property
     def creepage_free(self) -> np.ndarray:
         """Free creepages (N, n_T) [-] of the last ``predict`` (saturating creep; docs/formulation.md
