@@ -146,7 +146,8 @@ def test_arch_every_wheel_step_is_within_friction_and_lifted_wheels_carry_nothin
     """The arch example with a stiff series track spring (track_stiffness = 5e8 N/m, which makes
     wheels lift off), Shen-Hedrick-Elkins creep, 0.3 s: on every wheel-step |T| <= mu N (to
     round-off) and T = 0 exactly when the wheel is lifted; some wheel-steps lift and some
-    saturate beyond half of mu N, so both bounds are exercised."""
+    saturate beyond half of mu N, so both bounds are exercised; summary.json reports Nadal's limit
+    of the flange angle and the three processed criteria with limits and sources."""
     raw = arch_short(0.3, track_stiffness=5e8)
     res = run_scenario(validate(raw, "arch", ARCH.parent))
     idx = {c: i for i, c in enumerate(res.columns)}
@@ -168,6 +169,14 @@ def test_arch_every_wheel_step_is_within_friction_and_lifted_wheels_carry_nothin
     assert n_wheels == 64
     assert lifted_steps > 0
     assert worst_ratio > 0.5
+    # summary.json: Nadal's limit at the 70 degree flange (mu 0.3) and the processed criteria
+    tan_d = np.tan(np.radians(70.0))
+    nadal = (tan_d - MU) / (1 + MU * tan_d)
+    assert res.summary["contact"]["flange"]["nadal_limit"] == pytest.approx(nadal, rel=1e-10)
+    ids = [c["id"] for c in res.summary["criteria"]]
+    assert ids == ["Y/Q", "sum_Y", "dQ/Q0"]
+    assert all(c["source"] and c["clause"] and c["limit"] is not None for c in res.summary["criteria"])
+    assert set(res.summary["contact"]["running_safety_raw"]) == {"Y/Q_raw", "sum_Y_raw_kN", "dQ/Q0_raw"}
 
 
 def pushed_trailer(P: float, seconds: float, ramp: float):

@@ -30,12 +30,12 @@ def contact_summary(cols, data: np.ndarray, sc: Scenario) -> dict:
     if c["lateral"] == "creep" and c["saturation"] != "none":
         import math
 
-        t, mu = math.tan(math.radians(c["flange_angle"])), c["friction"]
+        tan_d, mu = math.tan(math.radians(c["flange_angle"])), c["friction"]
         out["flange"] = {
             "clearance_m": c["flange_clearance"],
             "angle_deg": c["flange_angle"],
             "stiffness_N_m": c["flange_stiffness"],
-            "nadal_limit": (t - mu) / (1 + mu * t),
+            "nadal_limit": (tan_d - mu) / (1 + mu * tan_d),
             "nadal_source": "Nadal (1908): flange climb when Y/Q > (tan d - mu) / (1 + mu tan d), "
             "d the flange angle, mu the friction coefficient",
         }
