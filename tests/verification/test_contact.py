@@ -404,7 +404,8 @@ def test_bad_contact_input_exits_2_with_one_line(tmp_path, capsys, text, args, k
 
 def test_contact_solve_that_does_not_converge_fails_naming_step_and_wheel(tmp_path, capsys, monkeypatch):
     """A Newton limit too small for the lift-off case (1 iteration): the run stops with exit 1
-    and one line naming the step and the contact; no results are written."""
+    and one line naming the step and the contact (besides the plausibility warning that the
+    247 Hz wheel mode has 4 steps per period); no results are written."""
     import railvbi.interface.contact as contact
 
     monkeypatch.setattr(contact, "MAX_ITERATIONS", 1)
@@ -419,7 +420,7 @@ def test_contact_solve_that_does_not_converge_fails_naming_step_and_wheel(tmp_pa
     code = main(["run", str(path), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert code == 1, err
-    lines = err.strip().splitlines()
+    lines = [line for line in err.strip().splitlines() if ": warning: " not in line]
     assert len(lines) == 1 and "Traceback" not in err, err
-    assert "no convergence at step" in lines[0] and "vehicle0.contact0" in lines[0], lines[0]
+    assert "contact-steps" not in lines[0] and "no convergence at step" in lines[0] and "vehicle0.contact0" in lines[0], lines[0]
     assert not (tmp_path / "out" / "histories.csv").exists()
