@@ -122,9 +122,12 @@ def worst_by_kind(rel: list[tuple[float, str]]) -> dict[str, tuple[float, str]]:
 
 def build(args, model: str, duration: float, law: str = "rigid") -> Scenario:
     """The arch scenario for ``model`` (full / modal), ``duration`` [s] and the vertical contact
-    ``law``, with ``--set``."""
+    ``law``, with ``--set``. Creep is the linear law (``contact.saturation = "none"``, as in issue
+    12's measurements; the iterative baseline has no saturating creep; benchmarks/bench_creep.py
+    times the saturating law) unless ``--set`` says otherwise."""
     modes = 0 if model == "full" else args.modes
     overrides = [
+        'contact.saturation="none"',
         *args.set,
         f"run.duration={duration!r}",
         f"bridge.modal_modes={modes}",

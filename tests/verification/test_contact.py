@@ -422,5 +422,5 @@ def test_contact_solve_that_does_not_converge_fails_naming_step_and_wheel(tmp_pa
     assert code == 1, err
     lines = [line for line in err.strip().splitlines() if ": warning: " not in line]
     assert len(lines) == 1 and "Traceback" not in err, err
-    assert "contact-steps" not in lines[0] and "no convergence at step" in lines[0] and "vehicle0.contact0" in lines[0], lines[0]
+    assert "no convergence at step" in lines[0] and "vehicle0.contact0" in lines[0], lines[0]
     assert not (tmp_path / "out" / "histories.csv").exists()

@@ -52,6 +52,11 @@ def make_stepper(sim: Simulation, solver: str, sc: Scenario):
     if solver == "coupled":
         coupled = CompliantCoupledSolver(sim) if sim.law is not None else CoupledSolver(sim)
         return coupled.step, coupled
+    if sim.law is not None and sim.law.creep is not None:
+        raise InputError(
+            f"{sc.path}: contact.saturation: {sim.law.creep.saturation!r} is not available with "
+            'the iterative solver (use llm or coupled, or saturation = "none")'
+        )
     if sim.law is not None:
         raise InputError(
             f"{sc.path}: contact.vertical: {sim.law.name!r} is not available with the iterative "
