@@ -147,7 +147,8 @@ def test_arch_every_wheel_step_is_within_friction_and_lifted_wheels_carry_nothin
     wheels lift off), Shen-Hedrick-Elkins creep, 0.3 s: on every wheel-step |T| <= mu N (to
     round-off) and T = 0 exactly when the wheel is lifted; some wheel-steps lift and some
     saturate beyond half of mu N, so both bounds are exercised; summary.json reports Nadal's limit
-    of the flange angle and the three processed criteria with limits and sources."""
+    of the flange angle and the three processed criteria with limits and sources, and `railvbi
+    plot`'s wheels.png draws the processed Y/Q, dQ/Q0 and sum Y against their limits."""
     raw = arch_short(0.3, track_stiffness=5e8)
     res = run_scenario(validate(raw, "arch", ARCH.parent))
     idx = {c: i for i, c in enumerate(res.columns)}
@@ -177,6 +178,11 @@ def test_arch_every_wheel_step_is_within_friction_and_lifted_wheels_carry_nothin
     assert ids == ["Y/Q", "sum_Y", "dQ/Q0"]
     assert all(c["source"] and c["clause"] and c["limit"] is not None for c in res.summary["criteria"])
     assert set(res.summary["contact"]["running_safety_raw"]) == {"Y/Q_raw", "sum_Y_raw_kN", "dQ/Q0_raw"}
+    # railvbi plot: wheels.png gains the processed curves and a sum Y panel
+    from railvbi.analysis.plotting import figures
+
+    wheels = figures(res.columns, res.data, res.summary)["wheels.png"]
+    assert len(wheels.axes) == 3 and "Prud'homme" in wheels.axes[2].get_legend_handles_labels()[1][-1]
 
 
 def pushed_trailer(P: float, seconds: float, ramp: float):

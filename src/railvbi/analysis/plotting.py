@@ -79,7 +79,7 @@ def figures(columns, data: np.ndarray, summary: dict | None = None) -> dict[str,
         out["contact_forces.png"] = _contact_figure(columns, col, title, _static_loads(summary))
         for name, make in (
             ("carbody.png", _carbody_figure),
-            ("wheels.png", _wheels_figure),
+            ("wheels.png", lambda c, d, t: _wheels_figure(c, d, t, summary)),
             ("contact.png", _contact_state_figure),
         ):
             fig = make(columns, col, title)
@@ -387,8 +387,47 @@ def _carbody_figure(columns, col, title) -> Figure | None:
     return fig
 
 
-def _wheels_figure(columns, col, title) -> Figure | None:
-    """car3d: Q/P and dP/P per vehicle (max over its wheels) against 0.8 and 0.6; else None."""
+def _processed(columns, col, summary: dict, k: int):
+    """The EN 14363-processed series of car3d vehicle k (``railvbi.standards.en14363``): (t, Y/Q
+    max over its wheels, dQ/Q0 max over its wheels, |sum Y| max over its wheelsets [kN], the
+    largest Prud'homme limit of its wheelsets [kN]), or None without the summary's speed and static
+    loads."""
+    from railvbi.standards import en14363
+
+    try:
+        speed = float(summary["speed"])
+        static = np.asarray(summary["static_contact_forces"][f"vehicle{k}"], float)
+    except (KeyError, TypeError, ValueError):
+        return None
+    t = col["t"]
+    if t.size < 2 or static.size != 12:
+        return None
+    dt = float(t[1] - t[0])
+    n = en14363.window_samples(speed, dt)
+    Q, Y, S, Q0, limits = [], [], [], [], []
+    for i in range(1, 5):
+        base = f"vehicle{k}.wheelset{i}"
+        for side, j in (("L", 3 * (i - 1)), ("R", 3 * (i - 1) + 1)):
+            Q.append(col[f"{base}.P_{side}"])
+            Y.append(col[f"{base}.Q_{side}"])
+            Q0.append(static[j])
+        S.append(col[f"{base}.H"])
+        limits.append(10.0 + (static[3 * (i - 1)] + static[3 * (i - 1) + 1]) / 3e3)
+    Qf, Yf = en14363.low_pass(np.column_stack(Q), dt), en14363.low_pass(np.column_stack(Y), dt)
+    Sf = en14363.low_pass(np.column_stack(S), dt)
+    Q0a = np.array(Q0)
+    yq = en14363.sliding_mean(np.abs(Yf) / np.maximum(Qf, en14363.QP_FLOOR * Q0a), n).max(axis=1)
+    dq = en14363.sliding_mean((Q0a - Qf) / Q0a, n).max(axis=1)
+    sy = np.abs(en14363.sliding_mean(Sf, n)).max(axis=1) / 1e3
+    half = n // 2 if t.size >= n else 0
+    return t[half : half + yq.size], yq, dq, sy, max(limits)
+
+
+def _wheels_figure(columns, col, title, summary: dict | None = None) -> Figure | None:
+    """car3d: Q/P and dP/P per vehicle (max over its wheels, raw per sample) against 0.8 and 0.6,
+    with the EN 14363-processed Y/Q and dQ/Q0 (20 Hz low-pass, 2 m sliding mean) dashed where the
+    summary gives the speed and the static loads, and a third panel with the processed sum Y per
+    vehicle (max over its wheelsets) against Prud'homme's limit; else None."""
     t = col["t"]
     qp: dict[int, list[str]] = {}
     dpp: dict[int, list[str]] = {}
@@ -401,8 +440,11 @@ def _wheels_figure(columns, col, title) -> Figure | None:
                 dpp.setdefault(k, []).append(c)
     if not qp:
         return None
-    fig, (ax_q, ax_d) = _new_figure(2, 7.0, title, t)
     vehicles = sorted(qp)
+    processed = {k: _processed(columns, col, summary or {}, k) for k in vehicles}
+    has_processed = all(p is not None for p in processed.values())
+    fig, axes = _new_figure(3 if has_processed else 2, 10.5 if has_processed else 7.0, title, t)
+    ax_q, ax_d = axes[0], axes[1]
     color = dict(zip(vehicles, _vehicle_colors(len(vehicles)), strict=True))
     for k in vehicles:
         ax_q.plot(
@@ -411,14 +453,29 @@ def _wheels_figure(columns, col, title) -> Figure | None:
         ax_d.plot(
             t, np.max([col[c] for c in dpp[k]], axis=0), lw=0.7, color=color[k], label=f"vehicle {k}"
         )
-    ax_q.axhline(0.8, color="red", ls="--", lw=1.0, label="limit 0.8 (unconfirmed)")
-    ax_d.axhline(0.6, color="red", ls="--", lw=1.0, label="limit 0.6 (unconfirmed)")
+    if has_processed:
+        ax_s = axes[2]
+        limit = 0.0
+        for k in vehicles:
+            tp, yq, dq, sy, lim = processed[k]
+            ax_q.plot(tp, yq, lw=1.2, ls="--", color=color[k])
+            ax_d.plot(tp, dq, lw=1.2, ls="--", color=color[k])
+            ax_s.plot(tp, sy, lw=0.9, color=color[k], label=f"vehicle {k}")
+            limit = max(limit, lim)
+        ax_s.axhline(limit, color="red", ls="--", lw=1.0, label=f"Prud'homme {limit:.1f} kN")
+        ax_s.set_title("Track shift force ΣY, EN 14363-processed (max over the wheelsets)")
+        ax_s.set_ylabel("ΣY [kN]")
+        _legend(ax_s, len(vehicles) + 1)
+        ax_q.plot([], [], color="gray", ls="--", lw=1.2, label="processed (20 Hz, 2 m mean)")
+        ax_d.plot([], [], color="gray", ls="--", lw=1.2, label="processed (20 Hz, 2 m mean)")
+    ax_q.axhline(0.8, color="red", ls="--", lw=1.0, label="limit 0.8 (EN 14363, processed)")
+    ax_d.axhline(0.6, color="red", ls="--", lw=1.0, label="limit 0.6 (twist test, applied dynamically)")
     ax_q.set_title("Derailment coefficient Q/P (max over the vehicle's wheels)")
     ax_q.set_ylabel("Q/P [-]")
     ax_d.set_title("Wheel unloading \u0394P/P (max over the vehicle's wheels)")
     ax_d.set_ylabel("\u0394P/P [-]")
-    _legend(ax_q, len(vehicles) + 1)
-    _legend(ax_d, len(vehicles) + 1)
+    _legend(ax_q, len(vehicles) + 2)
+    _legend(ax_d, len(vehicles) + 2)
     fig.tight_layout()
     return fig
 
