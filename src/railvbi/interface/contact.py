@@ -164,19 +164,23 @@ class CreepInterface:
         """(T (n_T,), dT/dxi (n_w, 2, 2), dT/dN (n_w, 2)) from the normal loads N of the wheels'
         contacts (n_w,) and the creepages (n_T,) (``creep.saturated_creep_forces``)."""
         xi = np.reshape(xi, (-1, 2))
-        if self.flange is None or not self.flange.any():
+        w, fl, f0w, N0w = self._split
+        if fl.size == 0:
             T, dxi, dN = saturated_creep_forces(N, xi, self.f0, self.N0, self.mu, self.saturation)
             return T.ravel(), dxi, dN
-        fl = self.flange
-        T = np.zeros(xi.shape)
-        dxi = np.zeros((*xi.shape, 2))
+        T = np.empty(xi.shape)
+        dxi = np.empty((*xi.shape, 2))
         dN = np.zeros(xi.shape)
-        w = ~fl
-        T[w], dxi[w], dN[w] = saturated_creep_forces(
-            N[w], xi[w], self.f0[w], self.N0[w], self.mu, self.saturation
-        )
+        T[w], dxi[w], dN[w] = saturated_creep_forces(N[w], xi[w], f0w, N0w, self.mu, self.saturation)
         T[fl], dxi[fl] = flange_forces(xi[fl], self.flange_clearance, self.flange_stiffness)
         return T.ravel(), dxi, dN
+
+    @functools.cached_property
+    def _split(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(wheels, flange pairs) as index arrays, and the wheels' f0 and N0."""
+        fl = np.zeros(self.wheel_contact.size, bool) if self.flange is None else self.flange
+        w = np.flatnonzero(~fl)
+        return w, np.flatnonzero(fl), self.f0[w], self.N0[w]
 
 
 def build_creep_interface(train) -> CreepInterface | None:
