@@ -19,6 +19,11 @@ def test_there_are_example_scenarios():
     assert {"yang-yau-sprung-mass.toml", "ice3-train-two-span-psd.toml"} <= set(ALL)
 
 
+WARNINGS = {  # the plausibility warnings an example documents (tests/unit/test_checks.py)
+    "arch-bridge-8-cars.toml": (": run.dt: the wheel-on-rail (Hertz) mode", ": run.speed: "),
+}
+
+
 @pytest.mark.parametrize("name", ALL)
 def test_scenario_runs_from_the_command_line(tmp_path, name):
     """`railvbi run` (0.25 s of it) exits 0 and writes histories.csv and summary.json."""
@@ -43,8 +48,14 @@ def test_scenario_runs_from_the_command_line(tmp_path, name):
     cols, data = read_histories(out / "histories.csv")
     summary = json.loads((out / "summary.json").read_text())
     # no progress bar off a terminal, and the one final line: steps, time, where the results are
+    # (after the plausibility warnings an example documents: docs/guide/contact.md for the arch)
     assert proc.stdout == ""
-    assert proc.stderr == (
+    lines = proc.stderr.splitlines(keepends=True)
+    warned = [line for line in lines if line.startswith("railvbi: warning: ")]
+    documented = WARNINGS.get(name, ())
+    assert len(warned) == len(documented), proc.stderr
+    assert all(key in line for key, line in zip(documented, warned, strict=True)), proc.stderr
+    assert "".join(line for line in lines if line not in warned) == (
         f"railvbi: {summary['steps']} steps in {summary['wall_time_s']:.2f} s "
         f"({summary['time_per_step_us']:.0f} us/step); results in {out}\n"
     )
