@@ -421,3 +421,45 @@ def test_parameters_are_overridable():
     assert car3d(heavy).params is heavy
     with pytest.raises(dataclasses.FrozenInstanceError):
         TRAILER.body_mass = 1.0  # type: ignore[misc]
+
+
+def test_yaw_dampers_plain_and_in_series_with_a_stiffness():
+    """Yaw dampers (car3d yaw_damping, yaw_damper_stiffness): a plain damper (no series stiffness)
+    between car body and bogie at (+-l_c, +-b_2) is the secondary longitudinal damper there, so
+    yaw_damping = 2.5e5 N s/m gives the C of secondary_damping_x = 2.5e5 and the linear critical
+    speed 117.76 m/s at conicity 0.1 that an independent 23-DOF coach model gave for that
+    setting (issue 20); with a series stiffness k_s each damper is a Maxwell element on a massless
+    node (35 DOFs): condensing the nodes out of K + i w C - w^2 M at w = 2 pi 5 Hz leaves the
+    undamped model's dynamic stiffness plus i w c k_s / (k_s + i w c) b b^T per damper, to 1e-9;
+    the modes with the wheels held are those without dampers."""
+    import dataclasses
+
+    from railvbi.analysis.modes import vehicle_modes
+    from railvbi.vehicle import stability
+    from railvbi.vehicle.car3d import CAR3D_PRESETS, car3d
+
+    p = CAR3D_PRESETS["trailer"]
+    c, ks = 2.5e5, 8.0e6
+    plain = car3d(dataclasses.replace(p, yaw_damping=c))
+    same = car3d(dataclasses.replace(p, secondary_damping_x=c))
+    assert plain.n_dof == 31 and np.allclose(plain.C, same.C, rtol=0, atol=1e-6)
+    vc = stability.critical_speed(dataclasses.replace(p, yaw_damping=c), 0.1, bracket=(1.0, 600.0))
+    assert vc.critical_speed == pytest.approx(117.76, abs=0.01)
+    maxwell = car3d(dataclasses.replace(p, yaw_damping=c, yaw_damper_stiffness=ks))
+    assert maxwell.n_dof == 35 and maxwell.dof_names[31] == "yawdamper.bogie1.left.x"
+    w = 2 * np.pi * 5.0
+    D = maxwell.K + 1j * w * maxwell.C - w * w * maxwell.M
+    r, n = np.arange(31), np.arange(31, 35)
+    condensed = D[np.ix_(r, r)] - D[np.ix_(r, n)] @ np.linalg.solve(D[np.ix_(n, n)], D[np.ix_(n, r)])
+    base = car3d(p)
+    effective = 1j * w * c * ks / (ks + 1j * w * c)  # the Maxwell element's complex stiffness
+    expected = (
+        base.K
+        + 1j * w * base.C
+        - w * w * base.M
+        + (effective / (1j * w)) * 1j * w * ((plain.C - base.C) / c)
+    )
+    assert np.max(np.abs(condensed - expected)) <= 1e-9 * np.max(np.abs(expected))
+    assert [m["frequency_hz"] for m in vehicle_modes(maxwell)] == pytest.approx(
+        [m["frequency_hz"] for m in vehicle_modes(base)], rel=1e-9
+    )

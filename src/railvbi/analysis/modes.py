@@ -19,19 +19,29 @@ def vehicle_modes(model: VehicleModel) -> list[dict]:
     """
     if not model.is_constrained:
         return []
-    Z = sla.null_space(model.W.T)
+    K, M, W, names = model.K, model.M, model.W, model.dof_names
+    massless = np.flatnonzero((np.diag(M) <= 0.0) & ~np.any(W != 0.0, axis=1))
+    if massless.size:  # massless DOFs no contact holds (yaw-damper nodes): condensed statically
+        keep = np.setdiff1d(np.arange(M.shape[0]), massless)
+        Kmm = K[np.ix_(massless, massless)]
+        K = K[np.ix_(keep, keep)] - K[np.ix_(keep, massless)] @ np.linalg.solve(
+            Kmm, K[np.ix_(massless, keep)]
+        )
+        M, W = M[np.ix_(keep, keep)], W[keep]
+        names = tuple(names[i] for i in keep)
+    Z = sla.null_space(W.T)
     if Z.shape[1] == 0:
         return []
-    Kr, Mr = Z.T @ model.K @ Z, Z.T @ model.M @ Z
+    Kr, Mr = Z.T @ K @ Z, Z.T @ M @ Z
     w2, Q = sla.eigh(Kr, Mr)
     out = []
     for lam, q in zip(w2, Q.T, strict=True):
         phi = Z @ q
-        energy = np.diag(model.M) * phi**2
+        energy = np.diag(M) * phi**2
         out.append(
             {
                 "frequency_hz": float(np.sqrt(max(lam, 0.0)) / (2 * np.pi)),
-                "dominant_dof": model.dof_names[int(np.argmax(energy))],
+                "dominant_dof": names[int(np.argmax(energy))],
             }
         )
     return out

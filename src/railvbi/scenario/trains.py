@@ -38,11 +38,18 @@ def resolve_car2d(v: dict, prefix: str, file: str) -> dict:
 
 def resolve_preset(v: dict, params_cls, presets: dict, prefix: str, file: str) -> dict:
     """Fill the parameters not given from the preset; all are required without one."""
-    names = list(params_cls.__dataclass_fields__)
+    import dataclasses
+
+    fields = params_cls.__dataclass_fields__
+    names = list(fields)
     base = presets[v["preset"]] if v["preset"] else None
     out = dict(v)
     for name in names:
         if out[name] is None:
+            default = fields[name].default
+            if base is None and default is not dataclasses.MISSING:  # an optional part (off)
+                out[name] = float(default)
+                continue
             if base is None:
                 raise ScenarioError(
                     file,

@@ -90,6 +90,12 @@ class Car3dParams:
     bogie_cg_to_wheelset: float
     contact_half_spacing: float
     rolling_radius: float
+    # yaw dampers (optional; docs/formulation.md §6): one longitudinal damper a side per bogie
+    # between car body and bogie at the secondary springs' lateral position b_2, yaw_damping c_yd
+    # [N s/m] each, in series with yaw_damper_stiffness k_yd [N/m] (its rubber joints and oil; 0:
+    # a rigid series connection, a plain damper). 0 damping: none (the presets)
+    yaw_damping: float = 0.0
+    yaw_damper_stiffness: float = 0.0
 
 
 CAR3D_PRESETS: dict[str, Car3dParams] = {
@@ -360,6 +366,7 @@ def car3d(p: Car3dParams, longitudinal_pitch: bool = False) -> Car3dModel:
     c = np.array([e.c for e in elements])
     K = B.T @ (k[:, None] * B)
     C = B.T @ (c[:, None] * B)
+    yaw_names, K, C = _yaw_dampers(p, K, C)
 
     inertia = {  # in the DOF order of each body: (y, z, yaw, roll[, pitch])
         "body": (
@@ -378,7 +385,7 @@ def car3d(p: Car3dParams, longitudinal_pitch: bool = False) -> Car3dModel:
         ),
         "wheelset": (p.wheelset_mass, p.wheelset_mass, p.wheelset_yaw_inertia, p.wheelset_roll_inertia),
     }
-    m = np.concatenate([inertia[b.rstrip("1234")] for b in BODIES])
+    m = np.concatenate([inertia[b.rstrip("1234")] for b in BODIES] + [np.zeros(len(yaw_names))])
     M = np.diag(m)
     F = np.zeros(m.size)
     for b in BODIES:
@@ -395,7 +402,7 @@ def car3d(p: Car3dParams, longitudinal_pitch: bool = False) -> Car3dModel:
     offsets = np.repeat([0.0, lt2, lc2, lc2 + lt2], 3)
     return Car3dModel(
         "car3d",
-        CAR3D_DOFS,
+        CAR3D_DOFS + yaw_names,
         M,
         C,
         K,
@@ -409,6 +416,51 @@ def car3d(p: Car3dParams, longitudinal_pitch: bool = False) -> Car3dModel:
         params=p,
         elements=elements,
     )
+
+
+def yaw_damper_rows(p: Car3dParams) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Per yaw damper (bogie 1 left, right, bogie 2 left, right): its name and the rows (31,) of
+    the longitudinal displacement of its end on the car body, at (+-l_c, +-b_2, 0), and on the
+    bogie, at (0, +-b_2, 0) (yaw only: u_x = -psi a_y)."""
+    out = []
+    for i, bx in enumerate((p.half_bogie_spacing, -p.half_bogie_spacing)):
+        for side, s in (("left", 1.0), ("right", -1.0)):
+            a = (bx, s * p.secondary_half_spacing, 0.0)
+            body = point_row("body", a, "x")
+            bogie = point_row(f"bogie{i + 1}", (0.0, a[1], 0.0), "x")
+            out.append((f"yawdamper.bogie{i + 1}.{side}", body, bogie))
+    return out
+
+
+def _yaw_dampers(p: Car3dParams, K: np.ndarray, C: np.ndarray):
+    """(names of the added DOFs, K, C) with the yaw dampers of ``p`` (none if yaw_damping = 0).
+
+    A plain damper (yaw_damper_stiffness = 0) adds c B^T B with B = body row - bogie row. With a
+    series stiffness k_s the damper is a Maxwell element: a massless DOF x_n (``<name>.x``) between
+    the series spring, k_s (x_n - u_bogie)^2 / 2, and the damper, c (u_body - x_n)'; its force for
+    a harmonic elongation of frequency w is i w c k_s / (k_s + i w c) times the elongation."""
+    if p.yaw_damping <= 0.0:
+        return (), K, C
+    rows = yaw_damper_rows(p)
+    n0 = K.shape[0]
+    if p.yaw_damper_stiffness <= 0.0:
+        for _, body, bogie in rows:
+            b = body - bogie
+            C = C + p.yaw_damping * np.outer(b, b)
+        return (), K, C
+    n = n0 + len(rows)
+    Kx, Cx = np.zeros((n, n)), np.zeros((n, n))
+    Kx[:n0, :n0], Cx[:n0, :n0] = K, C
+    names = []
+    for j, (name, body, bogie) in enumerate(rows):
+        node = np.zeros(n)
+        node[n0 + j] = 1.0
+        spring = node - np.pad(bogie, (0, n - n0))
+        damper = np.pad(body, (0, n - n0)) - node
+        Kx += p.yaw_damper_stiffness * np.outer(spring, spring)
+        Cx += p.yaw_damping * np.outer(damper, damper)
+        names.append(f"{name}.x")
+    return tuple(names), Kx, Cx
 
 
 RAIL_DOFS: tuple[str, ...] = tuple(f"rail{i}.y" for i in range(1, 5))  # with creep (with_creep)

@@ -153,6 +153,10 @@ class VehicleGroup:
         accel = zeros if accel is None else np.asarray(accel, float).reshape(self.count, nc)
         S_mat = np.block([[m.K, -m.W], [m.W.T, np.zeros((nc, nc))]])
         D_mat = np.block([[m.M, -m.W], [m.W.T, np.zeros((nc, nc))]])
+        # massless DOFs no contact holds (the nodes of yaw dampers in series with a stiffness):
+        # no inertia to solve for; they start with zero acceleration
+        free_massless = np.flatnonzero((np.diag(m.M) == 0.0) & ~np.any(m.W != 0.0, axis=1))
+        D_mat[free_massless, free_massless] = 1.0
         self.S = np.empty((self.count, 3 * n))
         lam = np.empty((self.count, nc))
         # creep: the rail's heading at t = 0 enters the equations of motion (the accelerations), not
@@ -175,7 +179,9 @@ class VehicleGroup:
                 law = m.creep  # type: ignore[attr-defined]
                 self.T0[i] = law.wheel_forces(law.wheel_coefficients[1], xi0)
                 load = load + m.creep_load @ self.T0[i]  # type: ignore[attr-defined]
-            x = sla.solve(D_mat, np.concatenate([load - m.C @ v0 - m.K @ du0, accel[i]]))
+            rhs = np.concatenate([load - m.C @ v0 - m.K @ du0, accel[i]])
+            rhs[free_massless] = 0.0
+            x = sla.solve(D_mat, rhs)
             self.S[i, :n], self.S[i, n : 2 * n], self.S[i, 2 * n :] = du0, v0, x[:n]
             lam[i] = x[n:]
         return lam

@@ -48,6 +48,25 @@ def state_matrix(model: Car3dModel) -> np.ndarray:
     return np.block([[np.zeros((n, n)), np.eye(n)], [-Minv_K, -Minv_C]])
 
 
+def state_eigenvalues(model: Car3dModel) -> np.ndarray:
+    """The finite eigenvalues s of M a + C v + K u = 0 on the free DOFs: of ``state_matrix``, or,
+    with massless DOFs (the nodes of yaw dampers with series stiffness), of the pencil
+    [[0, I], [-K, -C]] x = s [[I, 0], [0, M]] x (its infinite eigenvalues, one per massless DOF,
+    left out)."""
+    R = _free_dofs(model)
+    if np.all(np.diag(model.M)[R] > 0.0):
+        return sla.eigvals(state_matrix(model))
+    M = model.M[np.ix_(R, R)]
+    C = model.C[np.ix_(R, R)]
+    K = model.K[np.ix_(R, R)]
+    n = R.size
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-K, -C]])
+    B = np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), M]])
+    with np.errstate(all="ignore"):
+        s = sla.eigvals(A, B)
+    return s[np.isfinite(s) & (np.abs(s) < 1e12)]
+
+
 def eigenvalues(
     params: Car3dParams,
     speed: float,
@@ -56,7 +75,7 @@ def eigenvalues(
 ) -> np.ndarray:
     """Eigenvalues s [1/s] of the car3d with creep at ``speed`` [m/s] on rigid track."""
     model = with_creep(car3d(params), speed, conicity, creep_coefficients=creep_coefficients)
-    return sla.eigvals(state_matrix(model))
+    return state_eigenvalues(model)
 
 
 def max_real_part(
