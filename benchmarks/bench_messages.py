@@ -77,8 +77,6 @@ def example_messages() -> list[Message]:
             u=_values(10, 3),
             a=_values(10, 4),
             lam=_values(4, 5),
-            xi=np.zeros(0),
-            creep_flexibility=np.zeros(0),
         ),
         BridgeData(
             **head,
@@ -91,7 +89,7 @@ def example_messages() -> list[Message]:
             uy=np.zeros(0),
             ay=np.zeros(0),
         ),
-        Solution(**head, sender="interface", lam=_values(32, 10), uf=_values(32, 11), creep=np.zeros(0)),
+        Solution(**head, sender="interface", lam=_values(32, 10), uf=_values(32, 11)),
         Join(
             **head,
             sender="4f1c2a",

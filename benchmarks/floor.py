@@ -101,8 +101,6 @@ def message_sizes(scenario_path: Path, run_id: str) -> dict:
             u=rng.standard_normal(ndof),
             a=rng.standard_normal(ndof),
             lam=empty,
-            xi=empty,
-            creep_flexibility=empty,
         )
         vehicle.append(len(msg.to_bytes()))
     bridge = BridgeData(
@@ -125,7 +123,6 @@ def message_sizes(scenario_path: Path, run_id: str) -> dict:
         sim_time=step * dt,
         lam=rng.standard_normal(n_c),
         uf=rng.standard_normal(n_c),
-        creep=empty,
     )
     return {
         "contacts": n_c,

@@ -76,8 +76,6 @@ class Context:
             u=np.full(nd, value),
             a=np.full(nd, value),
             lam=np.zeros(0),
-            xi=np.zeros(0),
-            creep_flexibility=np.zeros(0),
         )
         return dataclasses.replace(msg, **change)
 
@@ -107,7 +105,6 @@ class Context:
             sim_time=step * 1e-3,
             lam=np.full(self.n_c, value),
             uf=np.zeros(self.n_c),
-            creep=np.zeros(0),
         )
         return dataclasses.replace(msg, **change)
 

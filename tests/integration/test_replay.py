@@ -282,13 +282,7 @@ def test_verify_names_the_first_divergence(capsys, recorded, tmp_path, how):
                     lam = np.array(sol.lam)
                     lam[3] += 1.0
                     m["payload"] = Solution(
-                        sol.run_id,
-                        sol.step,
-                        sol.sender,
-                        sol.sim_time,
-                        lam=lam,
-                        uf=sol.uf,
-                        creep=sol.creep,
+                        sol.run_id, sol.step, sol.sender, sol.sim_time, lam=lam, uf=sol.uf
                     ).to_bytes()
                 else:  # one bit of the last byte: the exponent of the last uf value
                     p = bytearray(m["payload"])

@@ -801,3 +801,17 @@ def test_unpack_flexibility_with_changing_contacts_and_bad_indices():
         assert G.shape == (n_c, n_c)
     with pytest.raises(IndexError):
         unpack_flexibility(np.array([1, 7]), np.zeros(3), n_c)
+
+
+def test_the_creep_fields_are_optional_and_empty_ones_cost_no_bytes():
+    """Schema 3's VehicleData.xi, .creep_flexibility and Solution.creep (saturating creep) default
+    to empty: a message made without them encodes to the same bytes as one with empty arrays, and
+    decodes with them empty (so senders without creep need not name them)."""
+    head = dict(run_id=RUN, step=3, sender="interface", sim_time=0.003)
+    sol = Solution(**head, lam=[1.0, 2.0], uf=[0.0, 0.0])
+    assert sol.creep.size == 0
+    assert sol.to_bytes() == Solution(**head, lam=[1.0, 2.0], uf=[0.0, 0.0], creep=[]).to_bytes()
+    assert Solution.encode(**head, lam=[1.0, 2.0], uf=[0.0, 0.0]) == sol.to_bytes()
+    vd = dict(head, sender="vehicle-0", slot=0, d=[1e-3], flexibility=[], u=[0.0], a=[0.0], lam=[])
+    assert VehicleData.encode(**vd) == VehicleData(**vd, xi=[], creep_flexibility=[]).to_bytes()
+    assert VehicleData.from_bytes(VehicleData.encode(**vd)).xi.size == 0

@@ -235,6 +235,7 @@ class Message:
     _DOUBLES: ClassVar[tuple[str, ...]]  # names of the repeated double fields
     _REPEATED: ClassVar[frozenset[str]]  # names of all repeated fields
     _NORMALIZERS: ClassVar[tuple[tuple[str, Callable[[Message, Any], Any]], ...]]  # every field
+    _OPTIONAL: ClassVar[tuple[str, ...]]  # body fields with an empty default (keyword only)
 
     run_id: str = _pb(1, "string", header=True)
     step: int = _pb(2, "uint64", header=True)
@@ -263,6 +264,8 @@ class Message:
         instead of copied into a message. For a sender that makes a message only to send it
         (a participant's data of every step, the interface's Solution)."""
         values.setdefault("schema_version", SCHEMA_VERSION)
+        for name in cls._OPTIONAL:  # the empty default of an optional repeated field
+            values.setdefault(name, _NO_DOUBLES)
         if len(values) != len(cls._NORMALIZERS):
             cls(**values)  # raises the TypeError of the missing or unexpected argument
         for name, normalize in cls._NORMALIZERS:
@@ -566,8 +569,11 @@ class VehicleData(Message):
     u: np.ndarray = _pb(5, "repeated double")
     a: np.ndarray = _pb(6, "repeated double")
     lam: np.ndarray = _pb(7, "repeated double")
-    xi: np.ndarray = _pb(8, "repeated double")
-    creep_flexibility: np.ndarray = _pb(9, "repeated double")
+    # saturating creep only (keyword, default empty: the encoding of an empty field is nothing)
+    xi: np.ndarray = _pb(8, "repeated double", kw_only=True, default_factory=lambda: _NO_DOUBLES)
+    creep_flexibility: np.ndarray = _pb(
+        9, "repeated double", kw_only=True, default_factory=lambda: _NO_DOUBLES
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -612,7 +618,7 @@ class Solution(Message):
 
     lam: np.ndarray = _pb(2, "repeated double")
     uf: np.ndarray = _pb(3, "repeated double")
-    creep: np.ndarray = _pb(4, "repeated double")
+    creep: np.ndarray = _pb(4, "repeated double", kw_only=True, default_factory=lambda: _NO_DOUBLES)
 
 
 @dataclass(frozen=True, eq=False)
@@ -750,6 +756,11 @@ def _bind(classes: dict[str, type[ProtobufMessage]], wire: dict[str, type[Protob
         cls._REPEATED = frozenset(name for name, t in cls._FIELDS if t.startswith("repeated "))
         cls._NORMALIZERS = tuple(
             (f.name, _NORMALIZE[f.metadata["pb"][1]]) for f in dataclasses.fields(cls)
+        )
+        cls._OPTIONAL = tuple(
+            f.name
+            for f in dataclasses.fields(cls)
+            if f.default_factory is not dataclasses.MISSING and not f.metadata["pb"][2]
         )
         cls._PB_CLASS = classes[cls.__name__]
         cls._WIRE_CLASS = wire[cls.__name__]
