@@ -55,7 +55,14 @@ def _data_records(cap: CaptureRecorder, after: int) -> dict[str, list[bytes]]:
 
 
 @pytest.mark.parametrize(
-    "name,at", [("yang-yau-sprung-mass.toml", 130), ("ice3-train-two-span-psd.toml", 100)]
+    "name,at",
+    [
+        ("yang-yau-sprung-mass.toml", 130),
+        ("ice3-train-two-span-psd.toml", 100),
+        # Hertz contact, saturating creep with flanges (the creep forces, the Newton's start
+        # from the step before and the per-wheel rows are the interface's state too)
+        pytest.param("arch-bridge-8-cars.toml", 100, marks=pytest.mark.slow),
+    ],
 )
 def test_resume_after_the_interface_stopped_is_bitwise_the_uninterrupted_run(tmp_path, name, at):
     """Checkpoints every 37 steps; the interface stops at step ``at``; the resumed run (the

@@ -2,8 +2,8 @@
 decoding.
 
 The golden files tests/reference/messages/<SchemaName>-v<SCHEMA_VERSION>.bin hold the encoding of
-EXAMPLES below (the -v1 files beside them are the previous schema, kept for the record). They were
-written once with
+EXAMPLES below (the -v1 and -v2 files beside them are the previous schemas, kept for the record).
+They were written once with
 
     python tests/unit/test_messages.py --regenerate
 
@@ -109,6 +109,8 @@ def _examples() -> dict[str, Message]:
             u=_ramp(10, 1e-2),
             a=_ramp(10, 3.0),
             lam=_ramp(4, 7e4),
+            xi=_ramp(8, 1e-4),
+            creep_flexibility=_ramp(5, 1e-9),
         ),
         BridgeData(
             **head,
@@ -121,7 +123,7 @@ def _examples() -> dict[str, Message]:
             uy=_ramp(3, 1e-4),
             ay=[1e-300, -0.5, 0.0],
         ),
-        Solution(**head, sender="interface", lam=_ramp(8, 6e4), uf=_ramp(8, 1e-4)),
+        Solution(**head, sender="interface", lam=_ramp(8, 6e4), uf=_ramp(8, 1e-4), creep=_ramp(4, 3e3)),
         Control(
             **head,
             sender="interface",
@@ -405,6 +407,10 @@ BAD = {
     "wrong schema_version bytes": (
         _from_bytes(VehicleData, dataclasses.replace(VD, schema_version=SCHEMA_VERSION + 1).to_bytes()),
         f"schema_version {SCHEMA_VERSION + 1}, expected {SCHEMA_VERSION}",
+    ),
+    "previous schema_version (v2 golden bytes)": (
+        _from_bytes(VehicleData, (GOLDEN / "railvbi.v1.VehicleData-v2.bin").read_bytes()),
+        f"schema_version 2, expected {SCHEMA_VERSION}",
     ),
     "previous schema_version (v1 golden bytes)": (
         _from_bytes(VehicleData, (GOLDEN / "railvbi.v1.VehicleData-v1.bin").read_bytes()),
@@ -861,3 +867,17 @@ def test_unpack_flexibility_with_changing_contacts_and_bad_indices():
         assert G.shape == (n_c, n_c)
     with pytest.raises(IndexError):
         unpack_flexibility(np.array([1, 7]), np.zeros(3), n_c)
+
+
+def test_the_creep_fields_are_optional_and_empty_ones_cost_no_bytes():
+    """Schema 3's VehicleData.xi, .creep_flexibility and Solution.creep (saturating creep) default
+    to empty: a message made without them encodes to the same bytes as one with empty arrays, and
+    decodes with them empty (so senders without creep need not name them)."""
+    head = dict(run_id=RUN, step=3, sender="interface", sim_time=0.003)
+    sol = Solution(**head, lam=[1.0, 2.0], uf=[0.0, 0.0])
+    assert sol.creep.size == 0
+    assert sol.to_bytes() == Solution(**head, lam=[1.0, 2.0], uf=[0.0, 0.0], creep=[]).to_bytes()
+    assert Solution.encode(**head, lam=[1.0, 2.0], uf=[0.0, 0.0]) == sol.to_bytes()
+    vd = dict(head, sender="vehicle-0", slot=0, d=[1e-3], flexibility=[], u=[0.0], a=[0.0], lam=[])
+    assert VehicleData.encode(**vd) == VehicleData(**vd, xi=[], creep_flexibility=[]).to_bytes()
+    assert VehicleData.from_bytes(VehicleData.encode(**vd)).xi.size == 0

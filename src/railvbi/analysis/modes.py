@@ -19,19 +19,29 @@ def vehicle_modes(model: VehicleModel) -> list[dict]:
     """
     if not model.is_constrained:
         return []
-    Z = sla.null_space(model.W.T)
+    K, M, W, names = model.K, model.M, model.W, model.dof_names
+    massless = np.flatnonzero((np.diag(M) <= 0.0) & ~np.any(W != 0.0, axis=1))
+    if massless.size:  # massless DOFs no contact holds (yaw-damper nodes): condensed statically
+        keep = np.setdiff1d(np.arange(M.shape[0]), massless)
+        Kmm = K[np.ix_(massless, massless)]
+        K = K[np.ix_(keep, keep)] - K[np.ix_(keep, massless)] @ np.linalg.solve(
+            Kmm, K[np.ix_(massless, keep)]
+        )
+        M, W = M[np.ix_(keep, keep)], W[keep]
+        names = tuple(names[i] for i in keep)
+    Z = sla.null_space(W.T)
     if Z.shape[1] == 0:
         return []
-    Kr, Mr = Z.T @ model.K @ Z, Z.T @ model.M @ Z
+    Kr, Mr = Z.T @ K @ Z, Z.T @ M @ Z
     w2, Q = sla.eigh(Kr, Mr)
     out = []
     for lam, q in zip(w2, Q.T, strict=True):
         phi = Z @ q
-        energy = np.diag(model.M) * phi**2
+        energy = np.diag(M) * phi**2
         out.append(
             {
                 "frequency_hz": float(np.sqrt(max(lam, 0.0)) / (2 * np.pi)),
-                "dominant_dof": model.dof_names[int(np.argmax(energy))],
+                "dominant_dof": names[int(np.argmax(energy))],
             }
         )
     return out
@@ -50,7 +60,10 @@ def _rigid_lateral(sc: Scenario, k: int, model: VehicleModel) -> VehicleModel:
 def hunting_report(sc: Scenario) -> list[dict]:
     """Linear critical (hunting) speed of every car3d of ``sc`` on rigid track, with the creep
     settings of ``[contact]`` (conicity, creep_coefficients; docs/formulation.md §14.4), whether or not
-    the run itself uses creep. Vehicles with equal parameters are analysed once."""
+    the run itself uses creep. Vehicles with equal parameters are analysed once. Each entry also
+    gives the scenario's speed and its margin to the critical speed: ``speed_m_s``,
+    ``margin_m_s`` = critical - speed (negative: above it) and ``speed_fraction`` = speed /
+    critical (None where no critical speed was found)."""
     from railvbi.scenario.schema import CONTACT, validate_table
     from railvbi.vehicle.car3d import Car3dParams
     from railvbi.vehicle.stability import critical_speed
@@ -74,7 +87,17 @@ def hunting_report(sc: Scenario) -> list[dict]:
                 "bracket_m_s": list(res.bracket),
                 "conicity": contact["conicity"],
             }
-        out.append({"index": k, **done[p]})
+        vc = done[p]["critical_speed_m_s"]
+        speed = float(sc.run["speed"])
+        out.append(
+            {
+                "index": k,
+                **done[p],
+                "speed_m_s": speed,
+                "margin_m_s": None if vc is None else vc - speed,
+                "speed_fraction": None if vc is None else speed / vc,
+            }
+        )
     return out
 
 

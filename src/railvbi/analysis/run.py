@@ -21,6 +21,7 @@ from railvbi.analysis.checkpoint import Options as CheckpointOptions
 from railvbi.analysis.history import (
     HistoryRecorder,
     add_contact_columns,
+    add_wheel_creep_columns,
     allocate_history,
     fill_wheel_columns,
     history_columns,
@@ -52,6 +53,11 @@ def make_stepper(sim: Simulation, solver: str, sc: Scenario):
     if solver == "coupled":
         coupled = CompliantCoupledSolver(sim) if sim.law is not None else CoupledSolver(sim)
         return coupled.step, coupled
+    if sim.law is not None and sim.law.creep is not None:
+        raise InputError(
+            f"{sc.path}: contact.saturation: {sim.law.creep.saturation!r} is not available with "
+            'the iterative solver (use llm or coupled, or saturation = "none")'
+        )
     if sim.law is not None:
         raise InputError(
             f"{sc.path}: contact.vertical: {sim.law.name!r} is not available with the iterative "
@@ -111,6 +117,9 @@ def run_scenario(
         data = allocate_history(n_steps + 1, len(cols))
         history = HistoryRecorder(sim, data)
         history.record(0)
+        TX = sim.creep_history  # saturating creep: T and xi per step
+        if sim.n_T:
+            sim.record_creep(0)
         first = 1
         if checkpoints is not None:
             first = checkpoints.start(sc, solver, n_steps, sim, obj, data)
@@ -126,6 +135,8 @@ def run_scenario(
         for step in range(first, n_steps + 1):
             stepper(step)
             history.record(step)
+            if sim.n_T:
+                sim.record_creep(step)
             save = writer is not None and writer.due(step)
             if state_guard is not None and (
                 save or step - checked + 1 >= StateGuard.BLOCK or step == n_steps
@@ -144,6 +155,7 @@ def run_scenario(
         wall = time.perf_counter() - t0
         fill_wheel_columns(cols, data, train)
         cols, data = add_contact_columns(cols, data, train, sc.contact)
+        cols, data = add_wheel_creep_columns(cols, data, train, sim.creep, TX)
     summary = make_summary(cols, data, sc, solver, n_steps, wall, setup_s, modal=modal)
     if solver == "iterative":
         it = np.array(obj.iterations)

@@ -66,6 +66,8 @@ The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or
       repeated double u = 5;
       repeated double a = 6;
       repeated double lam = 7;
+      repeated double xi = 8;
+      repeated double creep_flexibility = 9;
     }
 
     message BridgeData {
@@ -83,6 +85,7 @@ The schema is protobuf (proto3), built here in Python (no ``protoc`` at build or
       Header header = 1;
       repeated double lam = 2;
       repeated double uf = 3;
+      repeated double creep = 4;
     }
 
     message Control {
@@ -138,7 +141,8 @@ railvbi, builds its messages; docs/protocol.md is the protocol they follow.)
 Python side
 -----------
 One frozen dataclass per message type, with the ``Header`` fields flattened into it:
-``VehicleData(run_id, step, sender, sim_time, slot, d, flexibility, u, a, lam)``. The dataclass
+``VehicleData(run_id, step, sender, sim_time, slot, d, flexibility, u, a, lam, xi,
+creep_flexibility)``. The dataclass
 fields are the single definition of the schema: each carries its protobuf field number and type,
 and the descriptor, the listing above and the codec are derived from them. Repeated doubles are
 read-only 1-D float64 numpy arrays (copied on construction), repeated strings are tuples.
@@ -220,7 +224,8 @@ __all__ = [
 
 SCHEMA_VERSION = 3
 """The wire layout (the fields of every message); in every ``Header``. v3: ``protocol_version``
-in ``Join`` and ``JoinReply``; the ``Checkpoint`` and ``CheckpointAck`` messages."""
+in ``Join`` and ``JoinReply``; the ``Checkpoint`` and ``CheckpointAck`` messages;
+saturating creep: ``VehicleData.xi`` and ``creep_flexibility``, ``Solution.creep``."""
 PROTOCOL_VERSION = 1
 """The rules of the exchange (keys, the join handshake, the step sequence, validation:
 docs/protocol.md); in ``Join`` and ``JoinReply``, a mismatch is refused on both sides."""
@@ -290,6 +295,7 @@ class Message:
     _REPEATED: ClassVar[frozenset[str]]  # names of all repeated fields
     _NORMALIZERS: ClassVar[tuple[tuple[str, Callable[[Message, Any], Any]], ...]]  # every field
     _KW_DEFAULTS: ClassVar[tuple[tuple[str, Any], ...]]  # keyword-only body fields with a default
+    _OPTIONAL: ClassVar[tuple[str, ...]]  # body fields with an empty default (keyword only)
 
     run_id: str = _pb(1, "string", header=True)
     step: int = _pb(2, "uint64", header=True)
@@ -320,6 +326,8 @@ class Message:
         values.setdefault("schema_version", SCHEMA_VERSION)
         for name, default in cls._KW_DEFAULTS:
             values.setdefault(name, default)
+        for name in cls._OPTIONAL:  # the empty default of an optional repeated field
+            values.setdefault(name, _NO_DOUBLES)
         if len(values) != len(cls._NORMALIZERS):
             cls(**values)  # raises the TypeError of the missing or unexpected argument
         for name, normalize in cls._NORMALIZERS:
@@ -613,6 +621,12 @@ class VehicleData(Message):
     flexibility : interface flexibility F^V = W^T Khat^-1 W, row-major n_c x n_c [m/N]
     u, a : displacement and acceleration of each DOF [m or rad, m/s^2 or rad/s^2]
     lam : its contact forces (its slice of lam) [N]
+    xi : with saturating creep (docs/formulation.md §14.5), the free creepages of its wheels
+        (two per wheel, x then y) [-]; empty otherwise and at step 0
+    creep_flexibility : with saturating creep, at step 0 only: its constant creep blocks F_VT
+        (n_c x n_T) [m/N], X_lam (n_T x n_c) and X_T (n_T x n_T) [1/N], each row-major, one after
+        the other (``VehicleGroup.creep_blocks``), then its initial creep forces T0 (n_T) [N];
+        empty otherwise
     """
 
     SCHEMA_NAME: ClassVar[str] = "railvbi.v1.VehicleData"
@@ -623,6 +637,11 @@ class VehicleData(Message):
     u: np.ndarray = _pb(5, "repeated double")
     a: np.ndarray = _pb(6, "repeated double")
     lam: np.ndarray = _pb(7, "repeated double")
+    # saturating creep only (keyword, default empty: the encoding of an empty field is nothing)
+    xi: np.ndarray = _pb(8, "repeated double", kw_only=True, default_factory=lambda: _NO_DOUBLES)
+    creep_flexibility: np.ndarray = _pb(
+        9, "repeated double", kw_only=True, default_factory=lambda: _NO_DOUBLES
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -659,12 +678,15 @@ class Solution(Message):
 
     lam : contact forces at every contact (train order), on the vehicles [N]
     uf : displacement of the auxiliary contact points [m]
+    creep : with saturating creep (docs/formulation.md §14.5), the creep forces on every wheel
+        (global creep order: vehicles in train order, two per wheel, x then y) [N]; else empty
     """
 
     SCHEMA_NAME: ClassVar[str] = "railvbi.v1.Solution"
 
     lam: np.ndarray = _pb(2, "repeated double")
     uf: np.ndarray = _pb(3, "repeated double")
+    creep: np.ndarray = _pb(4, "repeated double", kw_only=True, default_factory=lambda: _NO_DOUBLES)
 
 
 @dataclass(frozen=True, eq=False)
@@ -865,6 +887,11 @@ def _bind(classes: dict[str, type[ProtobufMessage]], wire: dict[str, type[Protob
             (f.name, f.default)
             for f in dataclasses.fields(cls)
             if f.kw_only and not f.metadata["pb"][2] and f.default is not dataclasses.MISSING
+        )
+        cls._OPTIONAL = tuple(
+            f.name
+            for f in dataclasses.fields(cls)
+            if f.default_factory is not dataclasses.MISSING and not f.metadata["pb"][2]
         )
         cls._PB_CLASS = classes[cls.__name__]
         cls._WIRE_CLASS = wire[cls.__name__]

@@ -30,12 +30,14 @@ of the step: the subsystems are not solved again. A step that does not converge 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
 
 from railvbi.errors import RunError
+from railvbi.vehicle.creep import flange_forces, saturated_creep_forces
 
 LAWS = ("rigid", "hertz-linear", "hertz")
 LATERAL_LAWS = ("rigid", "creep")
@@ -44,6 +46,7 @@ RIGID, LINEAR, HERTZ = 0, 1, 2
 STEEL_E = 2.1e11  # Young's modulus of wheel and rail steel [Pa]
 STEEL_NU = 0.3  # Poisson's ratio of steel [-]
 MAX_ITERATIONS = 100  # Newton iterations per step
+STALL_FLOOR = 1e3  # creep Newton: a stalled line search is converged within this x the bound
 
 _dposv = sla.lapack.dposv
 _dgesv = sla.lapack.dgesv  # LU: lateral creep makes F^V non-symmetric
@@ -111,6 +114,123 @@ def linear_stiffness(C_H: float, P0: float) -> float:
 
 
 @dataclass(frozen=True)
+class CreepInterface:
+    """The saturating creep law of every wheel of a run (docs/formulation.md §14.5), the creep
+    forces being interface unknowns (two per wheel, x then y; global creep order: vehicles in
+    train order, each in ``Car3dModel`` order).
+
+    wheel_contact : the global vertical contact of each wheel (its normal load N) (n_w,)
+    f0 : Kalker's (f11, f22) [N] per wheel at the reference load N0 (n_w, 2)
+    N0 : the reference (static) wheel load [N] (n_w,)
+    mu : the friction coefficient [-]
+    saturation : the law (``railvbi.vehicle.creep.SATURATION_LAWS``)
+    slices : the creep unknowns of each constrained vehicle (train order; None: no creep)
+    """
+
+    wheel_contact: np.ndarray
+    f0: np.ndarray
+    N0: np.ndarray
+    mu: float
+    saturation: str
+    slices: tuple[slice | None, ...]
+    contact_slices: tuple[slice | None, ...] = ()  # the contacts of each vehicle (None: no creep)
+    flange: np.ndarray | None = None  # per (pseudo-)wheel: True for a wheelset's flange pair
+    flange_clearance: float = 0.0  # [m]
+    flange_stiffness: float = 0.0  # [N/m]
+
+    @functools.cached_property
+    def groups(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The creep vehicles grouped by size: per group (contact indices (n_v, n_c), creep
+        indices (n_v, n_t), the local contact of each wheel (n_t // 2,)) for the batched
+        elimination of the creep unknowns in the Newton step (``_newton_creep``)."""
+        by_size: dict[tuple[int, int], list[tuple[slice, slice]]] = {}
+        for t, c in zip(self.slices, self.contact_slices, strict=True):
+            if t is not None and c is not None:
+                by_size.setdefault((c.stop - c.start, t.stop - t.start), []).append((c, t))
+        out = []
+        for members in by_size.values():
+            ci = np.array([np.arange(c.start, c.stop) for c, _ in members])
+            ti = np.array([np.arange(t.start, t.stop) for _, t in members])
+            local = self.wheel_contact[ti[0, ::2] // 2] - ci[0, 0]
+            out.append((ci, ti, local))
+        return out
+
+    @property
+    def n_unknowns(self) -> int:
+        """Number of creep unknowns (two per wheel)."""
+        return 2 * int(self.wheel_contact.size)
+
+    def forces(self, N: np.ndarray, xi: np.ndarray):
+        """(T (n_T,), dT/dxi (n_w, 2, 2), dT/dN (n_w, 2)) from the normal loads N of the wheels'
+        contacts (n_w,) and the creepages (n_T,) (``creep.saturated_creep_forces``)."""
+        xi = np.reshape(xi, (-1, 2))
+        w, fl, f0w, N0w = self._split
+        if fl.size == 0:
+            T, dxi, dN = saturated_creep_forces(N, xi, self.f0, self.N0, self.mu, self.saturation)
+            return T.ravel(), dxi, dN
+        T = np.empty(xi.shape)
+        dxi = np.empty((*xi.shape, 2))
+        dN = np.zeros(xi.shape)
+        T[w], dxi[w], dN[w] = saturated_creep_forces(N[w], xi[w], f0w, N0w, self.mu, self.saturation)
+        T[fl], dxi[fl] = flange_forces(xi[fl], self.flange_clearance, self.flange_stiffness)
+        return T.ravel(), dxi, dN
+
+    @functools.cached_property
+    def _split(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(wheels, flange pairs) as index arrays, and the wheels' f0 and N0."""
+        fl = np.zeros(self.wheel_contact.size, bool) if self.flange is None else self.flange
+        w = np.flatnonzero(~fl)
+        return w, np.flatnonzero(fl), self.f0[w], self.N0[w]
+
+
+def build_creep_interface(train) -> CreepInterface | None:
+    """The :class:`CreepInterface` of the train's car3d vehicles with saturating creep, or None."""
+    wheel: list[int] = []
+    f0: list[np.ndarray] = []
+    N0: list[np.ndarray] = []
+    slices: list[slice | None] = []
+    contact_slices: list[slice | None] = []
+    flange: list[np.ndarray] = []
+    clearance, stiffness = 0.0, 0.0
+    mu, law_name = 0.3, "none"
+    start = 0
+    for tv, s in zip(train.vehicles, train.slices, strict=True):
+        m = tv.model
+        n_T = int(getattr(m, "n_creep", 0))
+        if not n_T:
+            slices.append(None)
+            contact_slices.append(None)
+            continue
+        law = m.creep
+        f, n0 = law.wheel_coefficients
+        n_fl = len(m.creep_wheel_contact) - f.shape[0]  # flange pseudo-wheels after the wheels
+        wheel.extend(s.start + j for j in m.creep_wheel_contact)
+        f0.append(np.vstack([f, np.ones((n_fl, 2))]))
+        N0.append(np.concatenate([n0, np.ones(n_fl)]))
+        flange.append(np.concatenate([np.zeros(f.shape[0], bool), np.ones(n_fl, bool)]))
+        if n_fl:
+            clearance, stiffness = float(law.flange_clearance), float(law.flange_stiffness)
+        mu, law_name = float(law.friction), law.saturation
+        slices.append(slice(start, start + n_T))
+        contact_slices.append(s)
+        start += n_T
+    if not wheel:
+        return None
+    return CreepInterface(
+        np.array(wheel, int),
+        np.vstack(f0),
+        np.concatenate(N0),
+        mu,
+        law_name,
+        tuple(slices),
+        tuple(contact_slices),
+        np.concatenate(flange),
+        clearance,
+        stiffness,
+    )
+
+
+@dataclass(frozen=True)
 class ContactLaw:
     """The contact law of every constrained contact of a run (global contact order).
 
@@ -136,11 +256,12 @@ class ContactLaw:
     tolerance: float
     labels: tuple[str, ...]
     name: str
+    creep: CreepInterface | None = None
 
     @property
     def nonlinear(self) -> bool:
-        """True if some contact follows the nonlinear Hertz law (13.4)."""
-        return bool(np.any(self.mode == HERTZ))
+        """True if some contact follows the nonlinear Hertz law (13.4) or creep saturates."""
+        return bool(np.any(self.mode == HERTZ)) or self.creep is not None
 
     def compression(self, lam: np.ndarray) -> np.ndarray:
         """The total compression [m] of every contact under the forces ``lam`` [N] (the Hertz
@@ -207,7 +328,8 @@ def build_contact_law(contact: dict, train, lam0: np.ndarray) -> ContactLaw | No
     ``contact.rail_head_radius``. A 2D contact (sprung mass, car2d) is an axle: two wheels.
     """
     law = contact.get("vertical", "rigid")
-    if law == "rigid":
+    creep = build_creep_interface(train)
+    if law == "rigid" and creep is None:
         return None
     mode, comp, C, labels, P0, track = [], [], [], [], [], []
     k_t = contact.get("track_stiffness")
@@ -223,7 +345,7 @@ def build_contact_law(contact: dict, train, lam0: np.ndarray) -> ContactLaw | No
         for j, kind in enumerate(m.kinds):
             labels.append(f"vehicle{k}.contact{j}")
             P0.append(float(static[j]))
-            if kind != "z":
+            if kind != "z" or law == "rigid":
                 mode.append(RIGID)
                 comp.append(0.0)
                 C.append(0.0)
@@ -251,6 +373,7 @@ def build_contact_law(contact: dict, train, lam0: np.ndarray) -> ContactLaw | No
         float(contact.get("tolerance", 1e-12)),
         tuple(labels),
         law,
+        creep,
     )
 
 
@@ -264,6 +387,7 @@ def solve_contact(
     lam_start: np.ndarray,
     step: int,
     symmetric: bool = True,
+    creep: CreepStep | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Contact forces lam [N], auxiliary-point displacements u^f = d^V + F^V lam [m] (the wheel
     points) and delta = b - (F^V + F^B) lam [m] of one step under ``law`` (module docstring):
@@ -273,6 +397,8 @@ def solve_contact(
     ``lam_start`` (the previous step's forces) starts the Newton iteration of the Hertz law.
     ``symmetric`` False (lateral creep: F^V not symmetric, docs/formulation.md §14.2): F^B is taken
     from its upper triangle (as a distributed bridge sends it) and the linear case uses LU.
+    ``creep`` (saturating creep, docs/formulation.md §14.5): the step's creep blocks; its T and xi
+    are set to the solution, and u^f and delta include the contact displacements F_VT T.
     """
     if symmetric:
         F = FV + FB
@@ -284,6 +410,13 @@ def solve_contact(
         F = FV + (upper + np.triu(upper, 1).T)
     A = F + np.diag(law.compliance)
     b = dB + r - dV + law.offset
+    if creep is not None and law.creep is not None:
+        lam, T = _newton_creep(law, law.creep, A, b, creep, np.array(lam_start, float), step)
+        creep.T = T
+        creep.xi = creep.xi_free + creep.X_lam @ lam + creep.X_T @ T
+        delta = b - F @ lam - creep.F_VT @ T
+        uf = dV + FV @ lam + creep.F_VT @ T
+        return lam, uf, delta
     if not law.nonlinear and not symmetric:
         lam, info = _dgesv(A, b)[2:]
         if info != 0:
@@ -297,6 +430,148 @@ def solve_contact(
     delta = b - F @ lam
     uf = dV + FV @ lam
     return lam, uf, delta
+
+
+@dataclass
+class CreepStep:
+    """The creep part of one step's interface problem (docs/formulation.md §14.5), global creep
+    order: F_VT (n_c, n_T) [m/N] the contact displacements under the creep forces, X_lam
+    (n_T, n_c) and X_T (n_T, n_T) [1/N] the creepages under the contact and creep forces (all
+    three constant, from the vehicles), xi_free (n_T,) [-] the free creepages of the step,
+    T_start (n_T,) [N] the previous step's creep forces, ``before`` the contact and creep forces
+    of the step before it (the Newton then starts from the linear extrapolation 2 z_n - z_{n-1},
+    which saves about one iteration a step); the solve sets T [N] and xi [-]."""
+
+    F_VT: np.ndarray
+    X_lam: np.ndarray
+    X_T: np.ndarray
+    xi_free: np.ndarray
+    T_start: np.ndarray
+    before: tuple[np.ndarray, np.ndarray] | None = None  # (lam, T) one step before the start
+    T: np.ndarray | None = None
+    xi: np.ndarray | None = None
+
+
+def _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag):
+    """Phi of the contact rows (module docstring, with the creep forces' displacements F_VT T)
+    and of the creep rows, Phi_T = T - T(N, xi) (docs/formulation.md §14.5)."""
+    g = b - A @ lam - cs.F_VT @ T
+    gp = np.maximum(g, 0.0)
+    phi_c = np.empty(lam.size)
+    phi_c[lin] = -g[lin] / diag[lin]
+    phi_c[hertz] = lam[hertz] - law.C[hertz] * gp[hertz] ** 1.5
+    xi = cs.xi_free + cs.X_lam @ lam + cs.X_T @ T
+    Tl, dxi, dN = cr.forces(lam[cr.wheel_contact], xi)
+    return np.concatenate([phi_c, T - Tl]), gp, dxi, dN
+
+
+def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam, step: int):
+    """Semismooth Newton on the contact forces and the creep forces together (docs/formulation.md
+    §14.5): z = (lam, T), Phi(z) = (contact rows, T - T(N(lam), xi(lam, T))), the Jacobian
+
+        contact rows:  [A_j. / A_jj, F_VT_j. / A_jj]             (rigid, linear)
+                       [e_j + P'_j A_j., P'_j F_VT_j.]           (hertz; P' = 0 lifted)
+        creep rows:    [-dT/dN E_N - dT/dxi X_lam, I - dT/dxi X_T]
+
+    is not symmetric: LU with partial pivoting (LAPACK dgesv) per iteration; backtracking on
+    1/2 |Phi|^2 as the contact Newton."""
+    hertz = law.mode == HERTZ
+    lin = ~hertz
+    diag = np.diag(A).copy()
+    n_c = lam.size
+    T = np.array(cs.T_start, float)
+    if cs.before is not None:  # linear extrapolation of the last two steps
+        lam = 2.0 * lam - cs.before[0]
+        T = 2.0 * T - cs.before[1]
+    scale = law.scale
+    phi, gp, dxi, dN = _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag)
+    merit = 0.5 * float(phi @ phi)
+    stalled = False
+    for _ in range(MAX_ITERATIONS):
+        z_max = max(np.max(np.abs(lam)), np.max(np.abs(T), initial=0.0))
+        bound = law.tolerance * max(z_max, scale)
+        # converged; or the full Newton step found no descent within FLOOR x the bound (the kinks of
+        # the flange and saturation laws at the round-off level: a semismooth Newton can stall
+        # there, a few 1e-7 N from a 1e-12 bound on 1e5 N)
+        if np.max(np.abs(phi)) <= (STALL_FLOOR * bound if stalled else bound):
+            lifted = hertz & (gp <= 0.0)
+            lam[lifted] = 0.0  # lifted: exactly no force (and so no creep force)
+            if lifted.any():
+                off = np.repeat(lam[cr.wheel_contact] <= 0.0, 2)
+                T[off] = 0.0
+            return lam, T
+        dP = np.zeros(n_c)
+        dP[hertz] = 1.5 * law.C[hertz] * np.sqrt(gp[hertz])
+        d = _creep_direction(cr, A, cs, diag, hertz, dP, dxi, dN, phi)
+        if d is None:
+            break
+        t = 1.0
+        while True:
+            lam_t, T_t = lam + t * d[:n_c], T + t * d[n_c:]
+            phi_t, gp_t, dxi_t, dN_t = _creep_residual(law, cr, A, b, cs, lam_t, T_t, hertz, lin, diag)
+            merit_t = 0.5 * float(phi_t @ phi_t)
+            if merit_t <= (1.0 - 1e-4 * t) * merit or t < 1e-8:
+                break
+            t *= 0.5
+        stalled = t < 1.0  # the full Newton step did not descend
+        lam, T, phi, gp, dxi, dN, merit = lam_t, T_t, phi_t, gp_t, dxi_t, dN_t, merit_t
+    worst = int(np.argmax(np.abs(phi)))
+    where = law.labels[worst] if worst < n_c else f"creep unknown {worst - n_c}"
+    raise ContactError(
+        f"contact solve: no convergence at step {step} after {MAX_ITERATIONS} Newton iterations "
+        f"({where}: residual {abs(phi[worst]):.3g} N)"
+    )
+
+
+def _creep_direction(cr, A, cs, diag, hertz, dP, dxi, dN, phi) -> np.ndarray | None:
+    """The Newton direction d of ``_newton_creep`` (J d = -Phi), the creep unknowns eliminated
+    vehicle by vehicle: with J = [[J_cc, J_cT], [J_Tc, J_TT]] and J_TT, J_cT, J_Tc block diagonal
+    over the vehicles (their creep forces act on their own contacts only),
+
+        (J_cc - J_cT J_TT^-1 J_Tc) d_c = -Phi_c + J_cT J_TT^-1 Phi_T,   d_T = -J_TT^-1 (Phi_T + J_Tc d_c)
+
+    with the vehicles' small J_TT solved together (numpy's batched LU) and one LU (dgesv) of the
+    n_c x n_c Schur complement; None if a matrix is singular."""
+    n_c = A.shape[0]
+    h = np.flatnonzero(hertz)
+    scale = 1.0 / diag  # row scaling of the contact rows: 1/A_jj (rigid, linear), P' (hertz)
+    scale[h] = dP[h]
+    S = A * scale[:, None]
+    S[h, h] += 1.0
+    rhs = -phi[:n_c].copy()
+    elim = []
+    for ci, ti, local in cr.groups:
+        nv, nt = ti.shape
+        F = cs.F_VT[ci[:, :, None], ti[:, None, :]] * scale[ci][:, :, None]  # J_cT (nv, nc, nt)
+        Dx = dxi[ti[:, ::2] // 2]  # (nv, nt/2, 2, 2)
+        Xl = cs.X_lam[ti[:, :, None], ci[:, None, :]]  # (nv, nt, nc)
+        XT = cs.X_T[ti[:, :, None], ti[:, None, :]]
+        Jtc = -_block2(Dx.reshape(-1, 2, 2), Xl.reshape(-1, Xl.shape[2])).reshape(Xl.shape)
+        Jtc[:, np.arange(nt), np.repeat(local, 2)] -= dN[ti // 2, np.arange(nt) % 2]
+        Jtt = np.eye(nt) - _block2(Dx.reshape(-1, 2, 2), XT.reshape(-1, nt)).reshape(XT.shape)
+        rT = -phi[n_c + ti]  # (nv, nt)
+        try:
+            Y = np.linalg.solve(Jtt, np.concatenate([Jtc, rT[:, :, None]], axis=2))
+        except np.linalg.LinAlgError:
+            return None
+        S[ci[:, :, None], ci[:, None, :]] -= F @ Y[:, :, :-1]
+        rhs[ci] -= (F @ Y[:, :, -1:])[:, :, 0]
+        elim.append((ci, ti, Y))
+    dc, info = _dgesv(S, rhs)[2:]
+    if info != 0:
+        return None
+    d = np.empty(phi.size)
+    d[:n_c] = dc
+    for ci, ti, Y in elim:
+        d[n_c + ti] = Y[:, :, -1] - (Y[:, :, :-1] @ dc[ci][:, :, None])[:, :, 0]
+    return d
+
+
+def _block2(D: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """blockdiag(D_w) @ X for 2 x 2 blocks D (n_w, 2, 2) and X (2 n_w, m), without the dense
+    product (whose cost is that of a (2 n_w)^2 m multiplication)."""
+    Xr = X.reshape(-1, 2, X.shape[1])  # (n_w, 2, m)
+    return (D[:, :, 0, None] * Xr[:, None, 0, :] + D[:, :, 1, None] * Xr[:, None, 1, :]).reshape(X.shape)
 
 
 def _residual(law, A, b, lam, hertz, lin, diag):

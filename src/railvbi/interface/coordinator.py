@@ -18,7 +18,14 @@ import numpy as np
 
 from railvbi.bridge.beam import BeamModel
 from railvbi.bridge.solver import BridgeSolver
-from railvbi.interface.contact import ContactLaw, build_contact_law, solve_contact
+from railvbi.interface.contact import (
+    ContactLaw,
+    CreepInterface,
+    CreepStep,
+    build_contact_law,
+    build_creep_interface,
+    solve_contact,
+)
 from railvbi.interface.llm import assemble_vehicle_flexibility, solve_interface
 from railvbi.numerics.integrator import IntegratorParams, State
 from railvbi.track.irregularity import vehicle_rail_heading
@@ -91,7 +98,7 @@ class Simulation:
         self.symmetric = all(v.model.symmetric for v in self.vehicles if v is not None)
         self.r_before, self.r_table = contact_rail(track, train, speed, params.dt, n_steps)
         for group, slots, _ in self.groups:  # lateral creep: the rail's heading per wheelset
-            if getattr(group.model, "heading_load", None) is not None:
+            if getattr(group.model, "creep", None) is not None:
                 group.set_rail_heading(
                     np.stack(
                         [
@@ -103,6 +110,40 @@ class Simulation:
                 )
         self.lam = np.zeros(self.n_c)
         self.delta = np.zeros(self.n_c)  # total contact compressions [m] (compliant contact)
+        # saturating creep (docs/formulation.md §14.5): the creep forces are interface unknowns
+        self.creep: CreepInterface | None = build_creep_interface(train)
+        self.n_T = 0 if self.creep is None else self.creep.n_unknowns
+        self.T = np.zeros(self.n_T)  # creep forces [N] (global creep order)
+        self._creep_before: tuple[np.ndarray, np.ndarray] | None = None  # the step before
+        self.xi = np.zeros(self.n_T)  # creepages [-]
+        # T and xi of every step so far (rows 0 .. creep_rows - 1; the per-wheel history columns)
+        self.creep_history = np.zeros((self.n_steps + 1, 2 * self.n_T))
+        self.creep_rows = 0
+        self.creep_blocks = self._assemble_creep_blocks()
+        # per group: the global creep unknowns of its members (in member order)
+        self.group_creep = [self._creep_index(slots) for _, slots, _ in self.groups]
+
+    def _creep_index(self, slots) -> np.ndarray:
+        if self.creep is None:
+            return np.zeros(0, int)
+        parts = [np.arange(s.start, s.stop) for k in slots if (s := self.creep.slices[k]) is not None]
+        return np.concatenate(parts) if parts else np.zeros(0, int)
+
+    def _assemble_creep_blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(F_VT (n_c, n_T), X_lam (n_T, n_c), X_T (n_T, n_T)): the vehicles' constant creep
+        blocks (``VehicleGroup.creep_blocks``) in global order, block diagonal over vehicles."""
+        if self.creep is None:
+            return None
+        F_VT = np.zeros((self.n_c, self.n_T))
+        X_lam = np.zeros((self.n_T, self.n_c))
+        X_T = np.zeros((self.n_T, self.n_T))
+        for k, (v, s) in enumerate(zip(self.vehicles, self.slices, strict=True)):
+            t = self.creep.slices[k]
+            if v is None or t is None:
+                continue
+            a, bl, c = v.group.creep_blocks
+            F_VT[s, t], X_lam[t, s], X_T[t, t] = a, bl, c
+        return F_VT, X_lam, X_T
 
     def initialize(self) -> np.ndarray:
         """Every vehicle in static equilibrium on the rail under its wheels, moving with it (see
@@ -115,6 +156,9 @@ class Simulation:
         for group, _, c in self.groups:
             lam[c] = group.initialize(r0[c], rate[c], accel[c]).ravel()
         self.bridge.initialize()
+        for (group, _, _), tc in zip(self.groups, self.group_creep, strict=True):
+            if tc.size:
+                self.T[tc] = group.T0.ravel()
         self.lam = lam
         self.law = build_contact_law(self.contact, self.train, lam)
         if self.law is not None:
@@ -141,6 +185,9 @@ class Simulation:
                 parts[f"vehicle{k}"] = v.group.checkpoint_state(v.index)
         parts["bridge"] = self.bridge.checkpoint_state()
         parts["interface"] = {"lam": self.lam.copy(), "delta": self.delta.copy()}
+        if self.n_T:  # saturating creep: the creep forces, creepages, the step before, the rows
+            parts["interface"].update(creep_state(self.T, self.xi, self._creep_before))
+            parts["interface"]["creep_history"] = self.creep_history[: self.creep_rows].copy()
         return parts
 
     def restore_state(self, parts: dict[str, dict[str, np.ndarray]]) -> None:
@@ -158,6 +205,19 @@ class Simulation:
         if lam.shape != self.lam.shape or delta.shape != self.delta.shape:
             raise ValueError(f"interface state of {lam.size} contacts, expected {self.n_c}")
         self.lam, self.delta = lam.copy(), delta.copy()
+        if self.n_T:
+            own = parts["interface"]
+            self.T, self.xi, self._creep_before = restore_creep_state(own, self.n_T)
+            rows = np.asarray(own["creep_history"], dtype=float)
+            if rows.ndim != 2 or rows.shape[1] != 2 * self.n_T or rows.shape[0] > self.n_steps + 1:
+                raise ValueError(f"creep history of shape {rows.shape}, expected (n, {2 * self.n_T})")
+            self.creep_history[: rows.shape[0]] = rows
+            self.creep_rows = rows.shape[0]
+
+    def record_creep(self, step: int) -> None:
+        """Row ``step`` of :attr:`creep_history`: the creep forces and creepages of that step."""
+        self.creep_history[step, : self.n_T], self.creep_history[step, self.n_T :] = self.T, self.xi
+        self.creep_rows = step + 1
 
     def gather_vehicles(self, step: int) -> np.ndarray:
         """Free interface displacements d^V of every vehicle (global order) [m]."""
@@ -166,22 +226,36 @@ class Simulation:
             dV[c] = group.predict(step).ravel()
         return dV
 
-    def scatter_vehicles(self, lam: np.ndarray) -> None:
-        """Each vehicle back-substitutes its own contact forces."""
-        for group, _, c in self.groups:
-            group.advance(lam[c])
+    def scatter_vehicles(self, lam: np.ndarray, T: np.ndarray | None = None) -> None:
+        """Each vehicle back-substitutes its own contact (and creep) forces."""
+        for (group, _, c), tc in zip(self.groups, self.group_creep, strict=True):
+            group.advance(lam[c], T[tc] if tc.size and T is not None else None)
+
+    def gather_creepages(self) -> np.ndarray:
+        """Free creepages of every wheel (global creep order) after ``gather_vehicles``."""
+        xi = np.zeros(self.n_T)
+        for (group, _, _), tc in zip(self.groups, self.group_creep, strict=True):
+            if tc.size:
+                xi[tc] = group.creepage_free.ravel()
+        return xi
 
     def step_llm(self, step: int) -> int:
         """One step of the localized Lagrange multipliers scheme (docs/formulation.md §4)."""
         dV = self.gather_vehicles(step)
         dB, FB = self.bridge.predict(step)
+        cs = None
+        if self.creep_blocks is not None:
+            cs = CreepStep(*self.creep_blocks, self.gather_creepages(), self.T, self._creep_before)
+            self._creep_before = (self.lam, self.T)
         if self.law is None:
             lam, _ = solve_interface(self.FV, dV, FB, dB, self.r_table[step], self.symmetric)
         else:
             lam, _, self.delta = solve_contact(
-                self.law, self.FV, dV, FB, dB, self.r_table[step], self.lam, step, self.symmetric
+                self.law, self.FV, dV, FB, dB, self.r_table[step], self.lam, step, self.symmetric, cs
             )
-        self.scatter_vehicles(lam)
+        if cs is not None and cs.T is not None and cs.xi is not None:
+            self.T, self.xi = cs.T, cs.xi
+        self.scatter_vehicles(lam, self.T if cs is not None else None)
         self.bridge.advance(lam)
         self.lam = lam
         return 0
@@ -229,3 +303,28 @@ def initial_rail_rates(r_before: np.ndarray, r_table: np.ndarray, dt: float):
     """r, dr/dt and d2r/dt2 under the contacts at t = 0 (central differences over one step)."""
     r0, r_next = r_table[0], r_table[1]
     return r0, (r_next - r_before) / (2 * dt), (r_next - 2 * r0 + r_before) / dt**2
+
+
+def creep_state(T: np.ndarray, xi: np.ndarray, before) -> dict[str, np.ndarray]:
+    """The interface's saturating-creep state at a step boundary, as arrays (a checkpoint's part):
+    the creep forces T and creepages xi of the step, and (lam, T) of the step before it (the
+    Newton's extrapolated start; empty before the second step)."""
+    lam_b, T_b = (np.zeros(0), np.zeros(0)) if before is None else before
+    return {
+        "creep_T": np.array(T, dtype=float),
+        "creep_xi": np.array(xi, dtype=float),
+        "creep_before_lam": np.array(lam_b, dtype=float),
+        "creep_before_T": np.array(T_b, dtype=float),
+    }
+
+
+def restore_creep_state(own: dict, n_T: int):
+    """(T, xi, before) from a part of :func:`creep_state` (ValueError: a wrong shape)."""
+    T = np.asarray(own["creep_T"], dtype=float)
+    xi = np.asarray(own["creep_xi"], dtype=float)
+    if T.shape != (n_T,) or xi.shape != (n_T,):
+        raise ValueError(f"creep state of {T.size} unknowns, expected {n_T}")
+    lam_b = np.asarray(own["creep_before_lam"], dtype=float)
+    T_b = np.asarray(own["creep_before_T"], dtype=float)
+    before = None if T_b.size == 0 else (lam_b.copy(), T_b.copy())
+    return T.copy(), xi.copy(), before

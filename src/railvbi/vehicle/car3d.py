@@ -90,6 +90,12 @@ class Car3dParams:
     bogie_cg_to_wheelset: float
     contact_half_spacing: float
     rolling_radius: float
+    # yaw dampers (optional; docs/formulation.md §6): one longitudinal damper a side per bogie
+    # between car body and bogie at the secondary springs' lateral position b_2, yaw_damping c_yd
+    # [N s/m] each, in series with yaw_damper_stiffness k_yd [N/m] (its rubber joints and oil; 0:
+    # a rigid series connection, a plain damper). 0 damping: none (the presets)
+    yaw_damping: float = 0.0
+    yaw_damper_stiffness: float = 0.0
 
 
 CAR3D_PRESETS: dict[str, Car3dParams] = {
@@ -274,18 +280,36 @@ class Car3dModel(VehicleModel):
     params: Car3dParams
     elements: tuple[SuspensionElement, ...]
     creep: CreepLaw | None = None  # lateral creep (``with_creep``); None: rigid lateral constraint
+    # saturating creep (docs/formulation.md §14.5): the creep forces are interface unknowns, two per
+    # wheel (x, y) in the order wheelset1.L.x, .L.y, .R.x, .R.y, wheelset2.L.x, ...
+    creep_load: np.ndarray | None = None  # (n_dof, n_T): where each creep force acts on the DOFs
+    creep_u_rows: np.ndarray | None = None  # (n_dof, n_T): creepage xi = Su^T u + Sv^T v + Sh psi_r
+    creep_v_rows: np.ndarray | None = None  # (n_dof, n_T)
+    creep_heading: np.ndarray | None = None  # Sh (n_T, n_wheelsets)
+    creep_wheel_contact: tuple[int, ...] = ()  # the vertical contact (W column) of each wheel
+
+    @property
+    def interface_creep(self) -> bool:
+        """True if the creep forces are interface unknowns (a saturation law other than "none")."""
+        return self.creep_load is not None
+
+    @property
+    def n_creep(self) -> int:
+        """Number of creep-force unknowns (two per wheel), 0 without saturating creep."""
+        return 0 if self.creep_load is None else int(self.creep_load.shape[1])
 
     @property
     def symmetric(self) -> bool:
         """K and C are symmetric (rigid lateral contact); the creep law is not (docs/formulation.md
         §14)."""
-        return self.creep is None
+        return self.creep is None or self.creep_load is not None
 
     @property
     def heading_load(self) -> np.ndarray | None:
-        """With creep: H (n_dof, n_wheelsets), the load H psi_r of the rail's heading psi_r [rad]
-        under each wheelset (``creep.heading_load_matrix``); None without creep."""
-        if self.creep is None:
+        """With linear creep: H (n_dof, n_wheelsets), the load H psi_r of the rail's heading psi_r
+        [rad] under each wheelset (``creep.heading_load_matrix``); None without creep and with
+        saturating creep (there psi_r enters the creepages: ``creep_heading``)."""
+        if self.creep is None or self.creep_load is not None:
             return None
         index = {name: i for i, name in enumerate(self.dof_names)}
         return heading_load_matrix(self.creep, self.n_dof, index, self.r0)
@@ -342,6 +366,7 @@ def car3d(p: Car3dParams, longitudinal_pitch: bool = False) -> Car3dModel:
     c = np.array([e.c for e in elements])
     K = B.T @ (k[:, None] * B)
     C = B.T @ (c[:, None] * B)
+    yaw_names, K, C = _yaw_dampers(p, K, C)
 
     inertia = {  # in the DOF order of each body: (y, z, yaw, roll[, pitch])
         "body": (
@@ -360,7 +385,7 @@ def car3d(p: Car3dParams, longitudinal_pitch: bool = False) -> Car3dModel:
         ),
         "wheelset": (p.wheelset_mass, p.wheelset_mass, p.wheelset_yaw_inertia, p.wheelset_roll_inertia),
     }
-    m = np.concatenate([inertia[b.rstrip("1234")] for b in BODIES])
+    m = np.concatenate([inertia[b.rstrip("1234")] for b in BODIES] + [np.zeros(len(yaw_names))])
     M = np.diag(m)
     F = np.zeros(m.size)
     for b in BODIES:
@@ -377,7 +402,7 @@ def car3d(p: Car3dParams, longitudinal_pitch: bool = False) -> Car3dModel:
     offsets = np.repeat([0.0, lt2, lc2, lc2 + lt2], 3)
     return Car3dModel(
         "car3d",
-        CAR3D_DOFS,
+        CAR3D_DOFS + yaw_names,
         M,
         C,
         K,
@@ -393,6 +418,51 @@ def car3d(p: Car3dParams, longitudinal_pitch: bool = False) -> Car3dModel:
     )
 
 
+def yaw_damper_rows(p: Car3dParams) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Per yaw damper (bogie 1 left, right, bogie 2 left, right): its name and the rows (31,) of
+    the longitudinal displacement of its end on the car body, at (+-l_c, +-b_2, 0), and on the
+    bogie, at (0, +-b_2, 0) (yaw only: u_x = -psi a_y)."""
+    out = []
+    for i, bx in enumerate((p.half_bogie_spacing, -p.half_bogie_spacing)):
+        for side, s in (("left", 1.0), ("right", -1.0)):
+            a = (bx, s * p.secondary_half_spacing, 0.0)
+            body = point_row("body", a, "x")
+            bogie = point_row(f"bogie{i + 1}", (0.0, a[1], 0.0), "x")
+            out.append((f"yawdamper.bogie{i + 1}.{side}", body, bogie))
+    return out
+
+
+def _yaw_dampers(p: Car3dParams, K: np.ndarray, C: np.ndarray):
+    """(names of the added DOFs, K, C) with the yaw dampers of ``p`` (none if yaw_damping = 0).
+
+    A plain damper (yaw_damper_stiffness = 0) adds c B^T B with B = body row - bogie row. With a
+    series stiffness k_s the damper is a Maxwell element: a massless DOF x_n (``<name>.x``) between
+    the series spring, k_s (x_n - u_bogie)^2 / 2, and the damper, c (u_body - x_n)'; its force for
+    a harmonic elongation of frequency w is i w c k_s / (k_s + i w c) times the elongation."""
+    if p.yaw_damping <= 0.0:
+        return (), K, C
+    rows = yaw_damper_rows(p)
+    n0 = K.shape[0]
+    if p.yaw_damper_stiffness <= 0.0:
+        for _, body, bogie in rows:
+            b = body - bogie
+            C = C + p.yaw_damping * np.outer(b, b)
+        return (), K, C
+    n = n0 + len(rows)
+    Kx, Cx = np.zeros((n, n)), np.zeros((n, n))
+    Kx[:n0, :n0], Cx[:n0, :n0] = K, C
+    names = []
+    for j, (name, body, bogie) in enumerate(rows):
+        node = np.zeros(n)
+        node[n0 + j] = 1.0
+        spring = node - np.pad(bogie, (0, n - n0))
+        damper = np.pad(body, (0, n - n0)) - node
+        Kx += p.yaw_damper_stiffness * np.outer(spring, spring)
+        Cx += p.yaw_damping * np.outer(damper, damper)
+        names.append(f"{name}.x")
+    return tuple(names), Kx, Cx
+
+
 RAIL_DOFS: tuple[str, ...] = tuple(f"rail{i}.y" for i in range(1, 5))  # with creep (with_creep)
 
 
@@ -404,6 +474,7 @@ def with_creep(
     creep_coefficients: tuple[float, float] | None = None,
     saturation: str = "none",
     rail_head_radius: float = RAIL_HEAD_RADIUS,
+    flange: tuple[float, float, float] | None = None,
 ) -> Car3dModel:
     """The rigid-lateral ``model`` with each wheelset's lateral constraint replaced by Kalker's
     linear creep law at ``speed`` [m/s] (``railvbi.vehicle.creep``, docs/formulation.md §14).
@@ -414,11 +485,17 @@ def with_creep(
     [N] per wheel; default from Hertz's ellipse under each wheelset's mean static wheel load (the
     rolling radius on a rail crown of transverse radius ``rail_head_radius`` [m]) and Kalker's
     table. The static wheel loads, the vertical columns and the offsets are unchanged.
+    ``flange`` = (clearance [m], stiffness [N/m], angle [rad]): flange contact, with a saturation
+    law only (``_with_interface_creep``).
     """
     if model.creep is not None:
         raise ValueError("the model has creep already")
     if saturation not in SATURATION_LAWS:
         raise ValueError(f"saturation {saturation!r} is not implemented")
+    if saturation != "none":
+        return _with_interface_creep(
+            model, speed, conicity, friction, creep_coefficients, saturation, rail_head_radius, flange
+        )
     n0 = model.n_dof
     names = model.dof_names + RAIL_DOFS
     n = len(names)
@@ -457,6 +534,101 @@ def with_creep(
         W=W,
         creep=law,
     )
+
+
+def _with_interface_creep(
+    model: Car3dModel,
+    speed: float,
+    conicity: float,
+    friction: float,
+    creep_coefficients: tuple[float, float] | None,
+    saturation: str,
+    rail_head_radius: float,
+    flange: tuple[float, float, float] | None = None,
+) -> Car3dModel:
+    """``with_creep`` for a saturation law: the creep forces become interface unknowns
+    (docs/formulation.md §14.5). The rail DOFs and the lateral columns are those of the linear
+    law; K gets only the gravitational stiffness k_gy g g^T (symmetric) and C nothing. Per wheel
+    (left at y = +b0, right at -b0) the creep forces act through
+
+        T_y: g = e_y + r0 e_roll - e_rail        T_x: -+ b0 e_psi (left, right)
+
+    and the creepages are xi_y = g^T v / V - e_psi^T u + psi_r (both wheels) and
+    xi_x = -+ (b0 e_psi^T v / V + gamma g^T u / r0), the linear law's (§14.1): with
+    T = -f xi (f11, f22) the forces are those of ``creep_matrices``.
+
+    ``flange`` (clearance c, stiffness k, angle): per wheelset two more unknowns, the flange forces
+    F_L, F_R >= 0 (docs/formulation.md §14.6) on the approaches s = (e, -e) of the left and right
+    flange to their rails (e = g^T u), F = k max(s - c, 0), acting through -g (left: it pushes the
+    wheelset to the right) and +g: a "pseudo-wheel" per wheelset after the eight wheels."""
+    base = with_creep(model, speed, conicity, friction, creep_coefficients, "none", rail_head_radius)
+    if base.creep is None:  # pragma: no cover - with_creep sets it
+        raise AssertionError("with_creep gave no creep law")
+    law = dataclasses.replace(base.creep, saturation=saturation)
+    if flange is not None:
+        law = dataclasses.replace(
+            law,
+            flange_clearance=float(flange[0]),
+            flange_stiffness=float(flange[1]),
+            flange_angle=float(flange[2]),
+        )
+    n = base.n_dof
+    index = {name: i for i, name in enumerate(base.dof_names)}
+    b0, r0, V, gamma = model.b0, model.r0, float(speed), float(conicity)
+    K = model.K.copy()
+    Kg = np.zeros((n, n))
+    Kg[: model.n_dof, : model.n_dof] = K
+    k_gy = law.gravitational_stiffness(b0)
+    n_ws = len(law.f11)
+    n_T = 4 * n_ws + (2 * n_ws if flange is not None else 0)
+    WT = np.zeros((n, n_T))
+    Su = np.zeros((n, n_T))
+    Sv = np.zeros((n, n_T))
+    Sh = np.zeros((n_T, n_ws))
+    kinds = np.array(model.contact_kinds)
+    left, right = np.flatnonzero(kinds == "left"), np.flatnonzero(kinds == "right")
+    wheel_contact = []
+    for i in range(n_ws):
+        g = _creep_g(n, index, i, r0)
+        psi = np.zeros(n)
+        psi[index[f"wheelset{i + 1}.yaw"]] = 1.0
+        Kg += k_gy[i] * np.outer(g, g)
+        for side, sign in ((0, 1.0), (1, -1.0)):
+            cx, cy = 4 * i + 2 * side, 4 * i + 2 * side + 1
+            WT[:, cx] = -sign * b0 * psi
+            WT[:, cy] = g
+            Su[:, cx] = -sign * gamma / r0 * g
+            Sv[:, cx] = -sign * b0 / V * psi
+            Su[:, cy] = -psi
+            Sv[:, cy] = g / V
+            Sh[cy, i] = 1.0
+            wheel_contact.append(int((left if side == 0 else right)[i]))
+    if flange is not None:
+        for i in range(n_ws):
+            g = _creep_g(n, index, i, r0)
+            c = 4 * n_ws + 2 * i
+            WT[:, c], WT[:, c + 1] = -g, g  # left flange pushes to -y, right to +y
+            Su[:, c], Su[:, c + 1] = g, -g  # approaches e, -e
+            wheel_contact.append(int(left[i]))  # (no load dependence: dF/dN = 0)
+    return dataclasses.replace(
+        base,
+        C=np.pad(model.C, ((0, n - model.n_dof), (0, n - model.n_dof))),
+        K=Kg,
+        creep=law,
+        creep_load=WT,
+        creep_u_rows=Su,
+        creep_v_rows=Sv,
+        creep_heading=Sh,
+        creep_wheel_contact=tuple(wheel_contact),
+    )
+
+
+def _creep_g(n_dof: int, index: dict[str, int], i: int, r0: float) -> np.ndarray:
+    g = np.zeros(n_dof)
+    g[index[f"wheelset{i + 1}.y"]] = 1.0
+    g[index[f"wheelset{i + 1}.roll"]] = r0
+    g[index[f"rail{i + 1}.y"]] = -1.0
+    return g
 
 
 def free_wheelset(

@@ -112,7 +112,9 @@ class Checkpoints(NodeBase):
             manifest_sha256=manifest_sha,
         )
 
-    def _ck_complete(self, q, pub, step: int, got: dict, lam, delta, data: np.ndarray) -> None:
+    def _ck_complete(
+        self, q, pub, step: int, got: dict, lam, delta, data: np.ndarray, creep: dict | None = None
+    ) -> None:
         """After the gather of step + 1: wait for every participant's part of the checkpoint of
         ``step``, then write the set and publish its COMPLETE."""
         from railvbi.analysis.checkpoint import PARTS_DIR
@@ -154,6 +156,7 @@ class Checkpoints(NodeBase):
         own = {
             "lam": np.array(lam, dtype=float),
             "delta": np.zeros(0) if delta is None else np.array(delta, dtype=float),
+            **(creep or {}),  # saturating creep: its state and rows (``_creep_part`` of the loop)
         }
         folder = writer.save(step, {"interface": own}, data, external, {"run_id": self.run_id})
         manifest = json.loads((folder / "manifest.json").read_text())
@@ -167,7 +170,7 @@ class Checkpoints(NodeBase):
 
     def _ck_restore(self, q, pub, data: np.ndarray):
         """A resumed run, after the step-0 gather: the RESTORE of the checkpoint's step n; returns
-        (n, lam, delta, the data of step n + 1)."""
+        (n, lam, delta, the data of step n + 1, the interface's own part)."""
         cp = self._resume_cp
         assert cp is not None
         n = cp.step
@@ -185,4 +188,4 @@ class Checkpoints(NodeBase):
         self._skip_through = 0
         delta = own["delta"] if own["delta"].size else None
         self.log(f"resumed from the checkpoint of step {n}")
-        return n, np.array(own["lam"], dtype=float), delta, got
+        return n, np.array(own["lam"], dtype=float), delta, got, own
