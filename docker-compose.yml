@@ -97,6 +97,11 @@ services:
       - "${LINK:-tls}/0.0.0.0:7447"
       - --config
       - /app/deploy/zenoh-router.json5
+      # the router's Zenoh lease follows the run's timeouts (as every service's does)
+      - --join-timeout
+      - "${JOIN_TIMEOUT:-60}"
+      - --step-timeout
+      - "${STEP_TIMEOUT:-10}"
     environment:
       RAILVBI_IDENTITY: /run/secrets/railvbi
     tmpfs:

@@ -60,7 +60,7 @@ def cmdline(pid: int) -> str:
 class Launch:
     """A ``railvbi run --transport zenoh`` process and every child it started, ended by PID."""
 
-    def __init__(self, out: Path):
+    def __init__(self, out: Path, step_timeout: float = 3.0):
         self.out = out
         self.proc = subprocess.Popen(
             [
@@ -76,7 +76,7 @@ class Launch:
                 "--set",
                 LONG,
                 "--step-timeout",
-                "3",
+                f"{step_timeout:g}",
             ],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
@@ -123,8 +123,8 @@ class Launch:
 def launch(tmp_path):
     items: list[Launch] = []
 
-    def start() -> Launch:
-        item = Launch(tmp_path / "out")
+    def start(step_timeout: float = 3.0) -> Launch:
+        item = Launch(tmp_path / "out", step_timeout)
         items.append(item)
         return item
 
@@ -180,3 +180,41 @@ def test_no_child_outlives_a_killed_launcher(launch):
     os.kill(run.proc.pid, signal.SIGKILL)
     run.proc.communicate(timeout=60)  # the children hold its pipes until they are gone
     assert wait_gone(roles.values(), 60.0) == []
+
+
+@pytest.mark.slow
+def test_a_vehicle_stopped_longer_than_zenohs_lease_goes_on_within_the_step_timeout(launch):
+    """SIGSTOP of the vehicle process for 13 s, longer than Zenoh's default 10 s session lease,
+    with --step-timeout 20: the sessions' lease follows the timeouts (step timeout + 5 s), so
+    the router keeps the vehicle, and the run steps on after SIGCONT."""
+    run = launch(step_timeout=20.0)
+    roles = run.wait_running()
+    os.kill(roles["vehicle"], signal.SIGSTOP)
+    try:
+        time.sleep(13.0)
+        assert run.proc.poll() is None, run.proc.communicate(timeout=30)[1]
+    finally:
+        os.kill(roles["vehicle"], signal.SIGCONT)
+    size = (run.out / "run.mcap").stat().st_size
+    deadline = time.monotonic() + 30.0
+    while (run.out / "run.mcap").stat().st_size < size + 100_000 and time.monotonic() < deadline:
+        assert run.proc.poll() is None, run.proc.communicate(timeout=30)[1]
+        time.sleep(0.2)
+    assert (run.out / "run.mcap").stat().st_size >= size + 100_000  # stepping again
+    assert all(alive(pid) for pid in roles.values())
+
+
+def test_a_stopped_vehicle_is_named_frozen(launch):
+    """A vehicle process stopped (SIGSTOP) for good: the run fails at the step timeout (3 s),
+    naming the vehicle as frozen (still connected, silent), not as lost or the router."""
+    run = launch()
+    roles = run.wait_running()
+    os.kill(roles["vehicle"], signal.SIGSTOP)
+    try:
+        _, err = run.proc.communicate(timeout=120)
+    finally:
+        if alive(roles["vehicle"]):
+            os.kill(roles["vehicle"], signal.SIGCONT)
+    assert run.proc.returncode == 1, err
+    assert "vehicle0 frozen: it is still connected" in err, err
+    assert "lost the Zenoh router" not in err, err

@@ -76,7 +76,7 @@ def warning_log() -> Callable[[str], None]:
 
 
 def _transport(args, scenario, identity=None):
-    from railvbi.distributed.protocol import session_limit
+    from railvbi.distributed.protocol import session_lease, session_limit
     from railvbi.distributed.zenoh_transport import TransportError, ZenohTransport, make_config
 
     mode = args.mode if identity is None else "client"
@@ -89,6 +89,7 @@ def _transport(args, scenario, identity=None):
             args.config,
             settings=settings,
             max_message_size=session_limit(scenario),
+            lease=session_lease(args.join_timeout, args.step_timeout),
         )
         return ZenohTransport(cfg)
     except TransportError as exc:
@@ -326,6 +327,7 @@ ROUTER_MAX_MESSAGE = 64 << 20  # [bytes] an open router's max_message_size (Zeno
 
 
 def _router(args, log, identity=None) -> int:
+    from railvbi.distributed.protocol import session_lease
     from railvbi.distributed.zenoh_transport import TransportError, open_router
 
     tls = identity is not None and identity.tls
@@ -341,6 +343,9 @@ def _router(args, log, identity=None) -> int:
         settings = identity.zenoh_settings()
     else:  # no scenario to size it by: a bound far above any run's largest message
         settings = {} if args.config else {"transport/link/rx/max_message_size": ROUTER_MAX_MESSAGE}
+    # the router's own silence (paused, stalled) is waited for as long as the run's timeouts
+    lease = session_lease(args.join_timeout, args.step_timeout)
+    settings = {**settings, "transport/link/tx/lease": int(round(lease * 1000))}
     try:
         session = open_router(listen, args.config, settings)
     except TransportError as exc:
@@ -464,7 +469,7 @@ def run_embedded(
     infra: list[tuple[str, list[str]]] = []
     if secure is not None:
         run_id, endpoint, ids, router = _secure_layout(Path(secure), sc, run_id)
-        infra.append(("router", router_command(endpoint, router, ["--quiet"])))
+        infra.append(("router", router_command(endpoint, router, ["--quiet", *timeouts[:4]])))
     else:
         run_id = run_id or new_run_id()
         endpoint = f"tcp/127.0.0.1:{free_port()}"

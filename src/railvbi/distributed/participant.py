@@ -134,6 +134,7 @@ class Participant:
         self._bounds = size_bounds(scenario)
         self.drops = Drops(self.log)
         self._pending: Control | None = None  # an ABORT not yet confirmed (open runs)
+        self._interface_alive = False  # its liveliness token is present
 
     # -- hooks ------------------------------------------------------------------------------
     def setup(self, reply: JoinReply) -> None:
@@ -319,6 +320,10 @@ class Participant:
                 pending = ""
                 if self._pending is not None:
                     pending = f" (an unconfirmed {self._pending.kind.name} came: {self._pending.reason})"
+                if self._interface_alive:
+                    pending += (
+                        "; the interface is frozen: still connected (liveliness token alive) but silent"
+                    )
                 raise RunFailed(
                     f"{self.name}: no {what} from the interface within {timeout:g} s "
                     f"(step {self.step}){pending}",
@@ -327,7 +332,9 @@ class Participant:
                 ) from None
             if ev.tag == "alive":
                 if ev.alive is False:
+                    self._interface_alive = False
                     return self._abort_or_lost(q)
+                self._interface_alive = True
                 continue
             return ev
 

@@ -64,6 +64,25 @@ def session_limit(scenario) -> int:
     return max(64 * 1024, 2 * max(size_bounds(scenario).values()))
 
 
+LEASE_MARGIN = 5.0  # [s] a session's lease beyond the longest wait of the run
+ZENOH_LEASE = 10.0  # [s] Zenoh's own default lease (``transport/link/tx/lease``)
+
+
+def session_lease(join_timeout: float, step_timeout: float) -> float:
+    """The Zenoh lease [s] of a session of a run with these timeouts: the longest of them plus
+    ``LEASE_MARGIN``, and never less than Zenoh's default.
+
+    A session announces its lease to the other end of each link, which closes the link (and
+    drops the session's liveliness tokens) after that long without a message or keep-alive
+    from it. With Zenoh's 10 s, a participant frozen for 10.1 s (``docker pause``, SIGSTOP, a
+    VM stalled) was dropped however long ``--step-timeout`` allowed. With this lease, the step
+    (or join) timeout always comes first: a participant that stays silent for it is named as
+    frozen by the timeout, one that resumes in time goes on. A process that dies still closes
+    its TCP links at once and is seen lost at once (the lease only matters for silence).
+    """
+    return max(ZENOH_LEASE, max(join_timeout, step_timeout) + LEASE_MARGIN)
+
+
 class Drops:
     """The drop account of one node: counts per kind, one log line per kind, optional records.
 

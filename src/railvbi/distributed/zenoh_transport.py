@@ -105,6 +105,7 @@ def make_config(
     scouting: bool = False,
     settings: dict | None = None,
     max_message_size: int | None = None,
+    lease: float | None = None,
 ) -> zenoh.Config:
     """A Zenoh config from a file (JSON5) or defaults, then the explicit options on top.
 
@@ -117,7 +118,9 @@ def make_config(
     is ``tcp/[::]:0``, every interface, which this replaces with none. ``settings`` (config
     path -> value, e.g. the TLS files and access control of :meth:`railvbi.distributed.certs.Identity.
     zenoh_settings`) and ``max_message_size`` [bytes] (``transport/link/rx/max_message_size``:
-    larger messages are dropped by Zenoh before any callback) go on top.
+    larger messages are dropped by Zenoh before any callback) go on top, and so does ``lease``
+    [s] (``transport/link/tx/lease``, :func:`railvbi.distributed.protocol.session_lease`: how
+    long the other end of a link waits for this session while it is silent).
     """
     if config_file:
         from railvbi.errors import MiB, input_file_problem
@@ -149,6 +152,8 @@ def make_config(
             cfg.insert_json5(path, json.dumps(value))
         if max_message_size:
             cfg.insert_json5("transport/link/rx/max_message_size", json.dumps(int(max_message_size)))
+        if lease:
+            cfg.insert_json5("transport/link/tx/lease", json.dumps(int(round(lease * 1000))))
         if not scouting:
             cfg.insert_json5("scouting/multicast/enabled", "false")
             cfg.insert_json5("scouting/gossip/enabled", "false")

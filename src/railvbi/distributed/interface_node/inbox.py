@@ -16,6 +16,17 @@ from railvbi.distributed.messages import (
 from railvbi.distributed.participant import router_lost
 
 
+def frozen_hint(names) -> str:
+    """What a timeout says of the silent participants whose session is still there."""
+    if not names:
+        return ""
+    they = "it is" if len(names) == 1 else "they are"
+    return (
+        f"; {', '.join(names)} frozen: {they} still connected (liveliness token alive) but "
+        "sent nothing (a paused container, a stopped process, a stalled host)"
+    )
+
+
 class Drop(Exception):
     """A received message is not used: ``kind`` (``railvbi.distributed.messages.DROP_KINDS``) and why."""
 
@@ -51,6 +62,7 @@ class Inbox(NodeBase):
                         f"{n}: {self._last_drop[n]}" for n in lost.split(", ") if n in self._last_drop
                     ]
                     hint = f" (dropped on their keys: {'; '.join(dropped)})" if dropped else ""
+                    hint += frozen_hint([n for n in lost.split(", ") if n in self.alive])
                     raise self._abort(
                         f"no {what} within {timeout:g} s at step {self.step}{hint}", lost
                     ) from None
