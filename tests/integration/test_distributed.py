@@ -519,20 +519,35 @@ def test_kill_9_of_the_router_stops_every_client_naming_the_router(tmp_path, pro
     assert steps_complete(log) >= 50
 
 
-def test_sigterm_of_the_interface_finalizes_the_log(tmp_path, procs):
-    """SIGTERM of the interface mid-run: it aborts the run (participants exit non-zero) and
-    finalizes run.mcap (summary and index)."""
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_sigterm_of_the_interface_finalizes_the_log(tmp_path, procs, sig):
+    """SIGTERM (or SIGHUP: its terminal closed) of the interface mid-run: it aborts the run
+    (participants exit non-zero) and finalizes run.mcap (summary and index)."""
     out = tmp_path / "out"
     start_run(procs, out, [])
     wait_for_steps(out / "run.mcap", 300, 120)
     iface = next(p for n, p in procs.items if n == "interface")
-    os.kill(iface.pid, signal.SIGTERM)
+    os.kill(iface.pid, sig)
     res = procs.wait_all(120)
     assert res["interface"][0] == 130, res["interface"]
     assert all(code not in (0, None) for n, (code, _) in res.items() if n != "interface")
     assert is_finalized(out / "run.mcap")
     log = read_run(out / "run.mcap")
     assert log.messages[-1].schema_name == "railvbi.v1.Control"
+
+
+def test_sighup_of_a_participant_is_an_interruption(tmp_path, procs):
+    """SIGHUP of the bridge (its terminal closed) is handled as SIGTERM: it closes its session
+    and exits 130 (not killed by the signal), and the run fails naming it."""
+    out = tmp_path / "out"
+    start_run(procs, out, [])
+    wait_for_steps(out / "run.mcap", 300, 120)
+    bridge = next(p for n, p in procs.items if n == "bridge")
+    os.kill(bridge.pid, signal.SIGHUP)
+    res = procs.wait_all(120)
+    assert res["bridge"][0] == 130, res["bridge"]
+    assert res["interface"][0] == 1 and "bridge" in res["interface"][1], res["interface"]
+    assert is_finalized(out / "run.mcap")
 
 
 def test_recorded_schemas_decode_with_the_standard_reader_only(tmp_path):

@@ -145,12 +145,14 @@ def wait_gone(pids, timeout: float) -> list[int]:
     return left
 
 
-def test_sigterm_to_the_launcher_stops_every_child_and_exits_130(launch):
-    """SIGTERM to the launcher reaches its children: the interface aborts and finalizes run.mcap,
-    every child is gone within seconds, no results are written, and the status is 130."""
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_sigterm_to_the_launcher_stops_every_child_and_exits_130(launch, sig):
+    """SIGTERM (or SIGHUP: the terminal closed) to the launcher reaches its children: the
+    interface aborts and finalizes run.mcap, every child is gone within seconds, no results are
+    written, and the status is 130."""
     run = launch()
     roles = run.wait_running()
-    run.proc.send_signal(signal.SIGTERM)
+    run.proc.send_signal(sig)
     _, err = run.proc.communicate(timeout=120)
     assert run.proc.returncode == 130, err
     assert wait_gone(roles.values(), 60.0) == []

@@ -194,6 +194,43 @@ def test_a_client_without_a_certificate_of_the_runs_ca_cannot_connect(procs, cer
         ok.close()
 
 
+def test_a_wrong_identity_is_refused_fast_and_by_name(procs, certs, tmp_path):
+    """A participant with another run's identity (another CA: it refuses the router's
+    certificate) or with a certificate of another CA next to the run's ca.pem (the router
+    refuses it) exits 2 within seconds, saying so, instead of Zenoh's "Timeout!" after its
+    30 s connect timeout; the run's own identity still joins (the positive control: it waits
+    for the interface, here absent, and is stopped)."""
+    import shutil
+    import subprocess
+
+    endpoint = start_router(procs, certs / "router")
+    other = issue(tmp_path / "other", "other-run", ["interface", "bridge", "vehicle0"])
+    mixed = tmp_path / "mixed"
+    shutil.copytree(other / "vehicle0", mixed)
+    shutil.copy(certs / "vehicle0" / "ca.pem", mixed / "ca.pem")  # the run's CA, a foreign cert
+    cases = {
+        other / "vehicle0": "the router's certificate is issued by another CA (run secure-t1)",
+        mixed: "the router refused this participant's certificate: issued by another CA",
+    }
+    for folder, expected in cases.items():
+        run_id = load_identity(folder).run_id
+        cmd = service_command("vehicle", TRAIN, OVER, run_id, endpoint, [], folder)
+        t0 = time.monotonic()
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        seconds = time.monotonic() - t0
+        assert proc.returncode == 2, (folder, proc.stderr)
+        assert expected in proc.stderr, proc.stderr
+        assert "run other-run" in proc.stderr, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert seconds < 25.0, seconds  # loose: the 30 s connect timeout did not run out
+    good = procs.start(
+        "vehicle0",
+        service_command("vehicle", TRAIN, OVER, "secure-t1", endpoint, [], certs / "vehicle0"),
+    )
+    time.sleep(4.0)
+    assert good.poll() is None, good.communicate(timeout=30)[1]
+
+
 def test_router_options_that_would_weaken_it_are_refused(certs):
     """A router with a mutual-TLS identity refuses to listen on plain TCP; a participant with an
     identity refuses peer mode and a slot other than its certificate's: exit 2, one line."""

@@ -266,6 +266,7 @@ def test_secure_run_folder_gives_each_container_only_its_own_identity(tmp_path):
     )
     assert env["COMPOSE_FILE"] == f"{COMPOSE}:{run / 'compose.yml'}"
     assert (env["SECURE"], env["LINK"]) == (IDENTITY, "tls")
+    assert re.fullmatch(r"compose-[0-9a-f]{12}", env["RUN_ID"])  # every run its own
     assert run.stat().st_mode & 0o777 == 0o700
     certs = run / "certs"
     names = ["router", "interface", "bridge", *(f"vehicle{k}" for k in range(4))]
@@ -273,7 +274,7 @@ def test_secure_run_folder_gives_each_container_only_its_own_identity(tmp_path):
     assert not (certs / "ca-key.pem").exists()
     for name in names:
         ident = load_identity(certs / name)
-        assert (ident.name, ident.run_id) == (name, "compose")
+        assert ident.name == name and ident.run_id == env["RUN_ID"]
         assert (certs / name / "key.pem").stat().st_mode & 0o777 == 0o600
         assert (certs / name).stat().st_mode & 0o777 == 0o700
     assert check_jsonschema(run / "compose.yml").returncode == 0

@@ -276,7 +276,9 @@ def test_compose_train_run_equals_inproc_bitwise_and_replay_verifies(image, tmp_
     assert len(set(re.findall(r"\[(vehicle\d)\] joined", proc.stderr))) == N_VEHICLES
     assert left_behind(project) == []
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["transport"] == "zenoh" and summary["run_id"] == "compose"
+    assert summary["transport"] == "zenoh"
+    assert re.fullmatch(r"compose-[0-9a-f]{12}", summary["run_id"])  # every run its own
+    assert f"run {summary['run_id']}:" in proc.stderr
     assert len(summary["participants"]) == N_VEHICLES + 1
     for name in ("histories.csv", "summary.json", "run.mcap"):
         st = (out / name).stat()
@@ -314,13 +316,15 @@ def test_compose_train_run_equals_inproc_bitwise_and_replay_verifies(image, tmp_
         assert "another numerical environment (" in host.stdout, host.stdout
 
 
-def test_interrupted_compose_up_exits_130_with_a_finalized_log(image, tmp_path):
-    """Ctrl-C (SIGINT) of `railvbi compose up` mid-run: the interface is told (SIGINT), aborts
-    the run and finalizes run.mcap; the launcher exits 130 and leaves nothing behind (no
-    container, network, or the run's identities); no histories.csv is written."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGHUP], ids=["SIGINT", "SIGHUP"])
+def test_interrupted_compose_up_exits_130_with_a_finalized_log(image, tmp_path, sig):
+    """Ctrl-C (SIGINT), or SIGHUP (the terminal closed), of `railvbi compose up` mid-run: the
+    interface is told (SIGINT), aborts the run and finalizes run.mcap; the launcher exits 130
+    and leaves nothing behind (no container, network, or the run's identities, which were
+    private to the user, mode 0700, while the run lasted); no histories.csv is written."""
     tag, _ = image
     out = tmp_path / "out"
-    project = f"{SESSION}-int"
+    project = f"{SESSION}-int-{sig.name.lower()}"
     cmd = [*CLI, "compose", "up", str(TRAIN), "--out", str(out), "--image", tag, "-p", project]
     proc = subprocess.Popen(
         cmd,
@@ -340,7 +344,9 @@ def test_interrupted_compose_up_exits_130_with_a_finalized_log(image, tmp_path):
                 break
             assert time.monotonic() < deadline, "".join(seen)
         time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)
+        folders = list(Path(tempfile.gettempdir()).glob(f"railvbi-compose-{project}-*"))
+        assert len(folders) == 1 and folders[0].stat().st_mode & 0o777 == 0o700, folders
+        proc.send_signal(sig)
         rest = proc.stderr.read()
         code = proc.wait(timeout=120)
     finally:

@@ -33,7 +33,11 @@ def add_parser(subparsers) -> None:
     for p in (env, up):
         p.add_argument("scenario", help="scenario file (TOML); its folder is mounted at /app/scenarios")
         p.add_argument("--out", default="out", help="output folder (default ./out)")
-        p.add_argument("--run-id", default="compose", help="run id (default compose)")
+        p.add_argument(
+            "--run-id",
+            default="",
+            help="run id (default: a new random one, compose-<12 hex digits>, for every run)",
+        )
         p.add_argument("--join-timeout", type=timeout_seconds, default=60.0, help="[s] (default 60)")
         p.add_argument("--step-timeout", type=timeout_seconds, default=10.0, help="[s] (default 10)")
         p.add_argument("--image", default=DEFAULT_IMAGE, help=f"image (default {DEFAULT_IMAGE})")

@@ -122,11 +122,25 @@ class RunSettings:
 
     scenario: Path
     out: Path
-    run_id: str = "compose"
+    run_id: str = ""  # "": a new random one (new_run_id), so that no two runs share one
     join_timeout: float = 60.0
     step_timeout: float = 10.0
     image: str = DEFAULT_IMAGE
     secure: bool = True  # False: the open stack (--insecure)
+
+
+def new_run_id() -> str:
+    """A random run id for a compose run (48 bits): the identities of two runs never mix."""
+    import secrets
+
+    return f"compose-{secrets.token_hex(6)}"
+
+
+def with_run_id(settings: RunSettings) -> RunSettings:
+    """``settings`` with a new random run id if it has none."""
+    import dataclasses
+
+    return settings if settings.run_id else dataclasses.replace(settings, run_id=new_run_id())
 
 
 def compose_env(settings: RunSettings) -> dict[str, str]:
@@ -136,6 +150,7 @@ def compose_env(settings: RunSettings) -> dict[str, str]:
     that folder come along). Raises ScenarioError for a bad scenario, ComposeError for bad
     settings.
     """
+    settings = with_run_id(settings)
     path = Path(settings.scenario)
     if not path.is_file():
         raise ComposeError(f"{path}: no such scenario file")
@@ -188,6 +203,7 @@ def prepare_run(
     ``compose.yml`` (:func:`secure_compose_text`). Written beside it and moved into place:
     nothing half written. Insecure: no files, deploy/compose.insecure.yml.
     """
+    settings = with_run_id(settings)
     env = compose_env(settings)
     base = Path(compose_file).resolve()
     if not base.is_file():
@@ -525,10 +541,12 @@ def run_stack(
 
     Up (detached), the logs of every container followed on ``stream`` (stderr), wait for the
     interface, then up to step timeout + 5 s for the others, then down (however it ends).
-    Ctrl-C (or SIGTERM) sends SIGINT to the interface (it aborts the run and finalizes
-    run.mcap) and returns 130.
+    Ctrl-C (or SIGTERM, or SIGHUP: the terminal closed) sends SIGINT to the interface (it
+    aborts the run and finalizes run.mcap) and returns 130; the stack is taken down and the
+    run's identities are removed on every exit but SIGKILL.
     """
     log = log or (lambda text: print(f"railvbi compose: {text}", file=sys.stderr, flush=True))
+    settings = with_run_id(settings)
     compose_env(settings)  # bad settings or scenario: refused before anything is written
     if not build and not image_exists(settings.image):
         raise ComposeError(
@@ -537,16 +555,38 @@ def run_stack(
         )
     project = project or f"railvbi-{uuid.uuid4().hex[:8]}"
     run_dir = None
-    if settings.secure:  # the run's identities: private to this user, removed after the run
-        import tempfile
-
-        run_dir = Path(tempfile.mkdtemp(prefix=f"railvbi-compose-{project}-"))
+    # SIGTERM and SIGHUP (the terminal closed) behave like Ctrl-C from here on: the stack is
+    # taken down and the identities removed however the run is ended, but by SIGKILL
+    previous = _interrupt_on(STOP_SIGNALS)
     try:
+        if settings.secure:  # the run's identities: private to this user, removed after the run
+            import tempfile
+
+            # mode 0700 (mkdtemp): even a SIGKILL, which skips the clean-up, leaves nothing
+            # that another user can read
+            run_dir = Path(tempfile.mkdtemp(prefix=f"railvbi-compose-{project}-"))
         env, files = prepare_run(settings, run_dir, compose_file)
         return _run(settings, project, env, files, build, log, stream)
     finally:
         if run_dir is not None:
             shutil.rmtree(run_dir, ignore_errors=True)
+        _restore(previous)
+
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
+def _interrupt_on(signals) -> dict:
+    """``signals`` raise KeyboardInterrupt in the main thread (as Ctrl-C does); returns the
+    previous handlers (none off the main thread, where handlers cannot be set)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, signal.default_int_handler) for sig in signals}
+
+
+def _restore(previous: dict) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
 
 
 def _run(settings: RunSettings, project: str, env: dict, files: list[Path], build, log, stream) -> int:
@@ -556,7 +596,10 @@ def _run(settings: RunSettings, project: str, env: dict, files: list[Path], buil
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ComposeError(f"--out {out}: {exc}") from None
-    log(f"project {project}: {env['VEHICLES']} vehicle containers for {settings.scenario}")
+    log(
+        f"project {project}, run {env['RUN_ID']}: {env['VEHICLES']} vehicle containers for "
+        f"{settings.scenario}"
+    )
     if settings.secure:
         log(
             "secure stack: mutual TLS to the router and its access control, the run's own "
@@ -570,8 +613,6 @@ def _run(settings: RunSettings, project: str, env: dict, files: list[Path], buil
         )
     follower = None
     interrupted = False
-    on_main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, signal.default_int_handler) if on_main else None
     try:
         stack.up(build=build)
         follower = subprocess.Popen(
@@ -607,8 +648,6 @@ def _run(settings: RunSettings, project: str, env: dict, files: list[Path], buil
         log(f"exit status {status}; results in {out}")
         return status
     finally:
-        if on_main:  # SIGTERM behaved like Ctrl-C while the stack was up
-            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
         if follower is not None and follower.poll() is None:
             follower.send_signal(signal.SIGTERM)
             try:

@@ -51,9 +51,11 @@ class ServiceError(InputError):
 
 
 def _interrupt_on_sigterm() -> None:
-    """SIGTERM behaves like Ctrl-C (KeyboardInterrupt in the main thread) so cleanup runs."""
+    """SIGTERM and SIGHUP (the terminal closed) behave like Ctrl-C (KeyboardInterrupt in the
+    main thread) so cleanup runs."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, signal.default_int_handler)
+        signal.signal(signal.SIGHUP, signal.default_int_handler)
 
 
 def stderr_log(quiet: bool) -> Callable[[str], None]:
@@ -77,7 +79,12 @@ def warning_log() -> Callable[[str], None]:
 
 def _transport(args, scenario, identity=None):
     from railvbi.distributed.protocol import session_lease, session_limit
-    from railvbi.distributed.zenoh_transport import TransportError, ZenohTransport, make_config
+    from railvbi.distributed.zenoh_transport import (
+        TlsProbe,
+        TransportError,
+        ZenohTransport,
+        make_config,
+    )
 
     mode = args.mode if identity is None else "client"
     settings = identity.zenoh_settings() if identity is not None else None
@@ -91,8 +98,17 @@ def _transport(args, scenario, identity=None):
             max_message_size=session_limit(scenario),
             lease=session_lease(args.join_timeout, args.step_timeout),
         )
-        return ZenohTransport(cfg)
+        probe = None
+        if identity is not None and identity.tls:
+            f = identity.folder
+            probe = TlsProbe(str(f / "ca.pem"), str(f / "cert.pem"), str(f / "key.pem"), identity.run_id)
+        return ZenohTransport(cfg, probe)
+    except KeyboardInterrupt:
+        args.exit_now = True  # (a probed open goes on in a helper thread)
+        raise
     except TransportError as exc:
+        if getattr(exc, "abandoned", False):  # a session still opening in a helper thread
+            args.exit_now = True
         raise ServiceError(str(exc)) from None
 
 
@@ -306,8 +322,8 @@ def _interface(args, sc, run_id, transport, log, identity=None) -> int:
         node.interrupted = True
 
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, on_signal)
     try:
         node.run(on_result=lambda result: write_results(out, result, scenario=sc, keep=("run.mcap",)))
     except KeyboardInterrupt:

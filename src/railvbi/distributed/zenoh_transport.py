@@ -17,6 +17,7 @@ import socket
 import sys
 import threading
 import time
+from dataclasses import dataclass
 
 import zenoh
 
@@ -206,13 +207,121 @@ class _Handle:
                 pass
 
 
+@dataclass(frozen=True)
+class TlsProbe:
+    """The TLS identity of a client session (PEM files), for :func:`tls_refusal`."""
+
+    ca: str
+    cert: str
+    key: str
+    run_id: str = ""
+
+
+def _issuer_run(der: bytes) -> str:
+    """The run of a railvbi certificate's CA ("railvbi run R CA"), else its issuer's name."""
+    try:
+        from cryptography import x509
+
+        issuer = x509.load_der_x509_certificate(der).issuer.rfc4514_string()
+    except Exception:  # not a certificate we can read: say nothing of it
+        return ""
+    m = re.search(r"CN=railvbi run (\S+) CA", issuer)
+    return f"run {m.group(1)}" if m else issuer
+
+
+def tls_refusal(endpoint: str, probe: TlsProbe, timeout: float = 2.0) -> str | None:
+    """Why the router at ``endpoint`` refuses (or is refused by) this TLS identity, from one
+    handshake of the standard library's ``ssl`` with the same files; None if the handshake
+    goes through, or nothing answers (Zenoh's own connect error says that).
+
+    Zenoh only retries a refused TLS handshake until its connect timeout and then says
+    "Timeout!", as for a router that is not there."""
+    import ssl
+
+    hp = endpoint_host(endpoint)
+    if hp is None or not endpoint.startswith("tls/"):
+        return None
+    mine = f"this identity is of run {probe.run_id}" if probe.run_id else "this identity"
+    try:
+        ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+        ctx.check_hostname = False  # the CA is the question here (Zenoh checks the name)
+        ctx.load_verify_locations(probe.ca)
+        ctx.load_cert_chain(probe.cert, probe.key)
+    except (OSError, ssl.SSLError) as exc:
+        return f"cannot use this identity's TLS files: {exc}"
+    try:
+        raw = socket.create_connection(hp, timeout=timeout)
+    except OSError:
+        return None
+    try:
+        with ctx.wrap_socket(raw, server_hostname=hp[0]) as tls:
+            # TLS 1.3: the server checks the client's certificate after the client's side of
+            # the handshake is done, and a refusal comes as an alert on the first read
+            try:
+                tls.settimeout(min(timeout, 1.0))
+                data = tls.recv(1)
+            except TimeoutError:
+                return None  # accepted: the router waits for Zenoh's hello
+            except ssl.SSLError as exc:
+                why = exc.reason or str(exc)
+                return (
+                    "the router refused this participant's certificate: issued by another CA "
+                    f"({mine}; TLS alert: {why.lower().replace('_', ' ')})"
+                )
+            except OSError:
+                data = b""
+            if not data:
+                return (
+                    "the router closed the connection after the TLS handshake: it refused this "
+                    f"participant's certificate (issued by another CA? {mine})"
+                )
+            return None
+    except ssl.SSLCertVerificationError:
+        theirs = _router_certificate(hp, timeout)
+        of = f" ({_issuer_run(theirs)})" if theirs else ""
+        return (
+            f"the router's certificate is issued by another CA{of} than this participant's "
+            f"({mine}): the router serves another run, and refuses this participant's "
+            "certificate too"
+        )
+    except ssl.SSLError as exc:
+        why = (exc.reason or str(exc)).lower().replace("_", " ")
+        return f"the router refused this participant's certificate: issued by another CA ({mine}; {why})"
+    except OSError:
+        return None
+
+
+def _router_certificate(hp: tuple[str, int], timeout: float) -> bytes:
+    """The certificate a TLS server presents (DER), not verified; b"" if none came."""
+    import ssl
+
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    ctx.check_hostname = False
+    ctx.verify_mode = ssl.CERT_NONE
+    try:
+        with (
+            socket.create_connection(hp, timeout=timeout) as raw,
+            ctx.wrap_socket(raw, server_hostname=hp[0]) as tls,
+        ):
+            return tls.getpeercert(binary_form=True) or b""
+    except (OSError, ssl.SSLError):
+        return b""
+
+
 class ZenohTransport:
-    """A :class:`~railvbi.distributed.transport.Transport` over one Zenoh session."""
+    """A :class:`~railvbi.distributed.transport.Transport` over one Zenoh session.
+
+    ``probe`` (a client's TLS identity): while the session is still opening after
+    ``PROBE_AFTER`` s, :func:`tls_refusal` asks the router why, every ``PROBE_EVERY`` s, and a
+    refusal fails the open at once with its reason (TransportError with ``abandoned`` set: the
+    open goes on in a daemon thread, and the process must end with ``os._exit``)."""
 
     CLOSE_TIMEOUT = 5.0  # [s] longest wait for the session to close (a link may be stuck)
     ROUTER_SETTLE = 0.2  # [s] for the router list to catch up with a closed connection
+    PROBE_AFTER = 1.0  # [s] a genuine open on a LAN takes milliseconds
+    PROBE_EVERY = 2.0  # [s] while nothing answers (a router still starting)
 
-    def __init__(self, config: zenoh.Config):
+    def __init__(self, config: zenoh.Config, probe: TlsProbe | None = None):
         try:
             self.client = json.loads(config.get_json("mode")) == "client"
         except Exception:  # an unreadable mode: a session that cannot open below
@@ -224,7 +333,11 @@ class ZenohTransport:
         connect = [e for e in connect if isinstance(e, str)] if isinstance(connect, list) else []
         check_resolvable(connect)
         try:
-            self.session = zenoh.open(config)
+            self.session = (
+                self._open_probed(config, connect, probe) if probe and connect else zenoh.open(config)
+            )
+        except TransportError:
+            raise
         except Exception as exc:
             message = zenoh_message(exc)
             if message.startswith("Unable to connect to any of") and connect:
@@ -237,6 +350,32 @@ class ZenohTransport:
         self._handles: list = []
         self._closed = False
         self._close_done: threading.Event | None = None
+
+    def _open_probed(self, config: zenoh.Config, connect: list[str], probe: TlsProbe):
+        """``zenoh.open`` in a helper thread, the router asked why while it has not returned."""
+        result: list = []
+        done = threading.Event()
+
+        def opener():
+            try:
+                result.append(zenoh.open(config))
+            except BaseException as exc:  # re-raised in the caller's thread
+                result.append(exc)
+            done.set()
+
+        threading.Thread(target=opener, name="zenoh-open", daemon=True).start()
+        wait = self.PROBE_AFTER
+        while not done.wait(wait):
+            for endpoint in connect:
+                why = tls_refusal(endpoint, probe)
+                if why is not None and not done.is_set():
+                    err = TransportError(f"{endpoint}: {why}")
+                    err.abandoned = True  # type: ignore[attr-defined]
+                    raise err
+            wait = self.PROBE_EVERY
+        if isinstance(result[0], BaseException):
+            raise result[0]
+        return result[0]
 
     def router_lost(self) -> bool:
         """True if this is a client and its router connection is gone.
