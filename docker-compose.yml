@@ -112,8 +112,11 @@ services:
       test:
         - CMD
         - python
-        - -c
-        - import socket; socket.create_connection(('127.0.0.1', 7447), timeout=2).close()
+        - -m
+        - railvbi.distributed.router_gate
+        # asks the router's gate (loopback only) whether it still takes connections: fails on
+        # a saturated accept queue, a stuck router, or nothing listening
+        - "7447"
       interval: 1s
       timeout: 5s
       retries: 30

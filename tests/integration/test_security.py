@@ -354,6 +354,82 @@ def test_secure_run_refuses_every_injection_and_equals_a_clean_run(procs, certs,
     assert refused and not refused[0].accepted and "already taken" in refused[0].reason
 
 
+class Flood:
+    """Credential-less connections to a router port that send nothing: ``idle`` held open at
+    once, and ``rate`` a second opened (and left stalled) by a thread; all closed by stop()."""
+
+    def __init__(self, endpoint: str, idle: int, rate: int):
+        import socket
+        import threading
+
+        host, port = endpoint.rsplit("/", 1)[1].rsplit(":", 1)
+        self.addr = (host, int(port))
+        self.socks = [socket.create_connection(self.addr, timeout=10) for _ in range(idle)]
+        self.rate = rate
+        self.opened = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._stall, daemon=True)
+        self._thread.start()
+
+    def _stall(self) -> None:
+        import socket
+
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            for _ in range(self.rate // 10):
+                try:
+                    self.socks.append(socket.create_connection(self.addr, timeout=2))
+                    self.opened += 1
+                except OSError:
+                    pass
+            # the oldest stalled ones are closed by the router; keep our side bounded too
+            if len(self.socks) > 5000:
+                for s in self.socks[:1000]:
+                    s.close()
+                del self.socks[:1000]
+            self._stop.wait(max(0.0, 0.1 - (time.monotonic() - t0)))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(10)
+        for s in self.socks:
+            s.close()
+
+
+def test_a_flood_of_silent_connections_starves_no_one(procs, certs, clean, tmp_path):
+    """1,000 idle TCP connections to the secure router's port plus 100 a second that open and
+    stall (no TLS, no byte) while a run starts: the observer's session still opens with a 3 s
+    connect timeout (a genuine participant joins in < 3 s; Zenoh alone: none after 10 s), the
+    run finishes with histories.csv byte-identical to the in-process run, and the router logs
+    the refusals in a few summed lines (rate-limited), not one per connection."""
+    endpoint = start_router(procs, certs / "router")
+    router = procs.items[-1][1]
+    flood = Flood(endpoint, idle=1000, rate=100)
+    try:
+        time.sleep(12.0)  # past Zenoh's own 10 s handshake timeout: the state it starved in
+        for _ in range(3):
+            ok = client(certs / "observer", endpoint)  # QUICK_CONNECT: 3 s
+            assert list(ok.session.info.routers_zid())
+            ok.close()
+        out = tmp_path / "out"
+        start_secure_run(procs, certs, out, endpoint)
+        res = wait_run(procs, 300)
+        opened = flood.opened
+    finally:
+        flood.stop()
+    assert all(code == 0 for code, _ in res.values()), res
+    _, data = read_histories(out / "histories.csv")
+    assert data.tobytes() == clean.tobytes()
+    assert opened >= 500, opened  # the stalling kept on during the run
+    router.terminate()
+    _, err = router.communicate(timeout=60)
+    refusals = [line for line in err.splitlines() if "refused" in line]
+    assert refusals and "stalled" in refusals[0], err
+    assert len(refusals) < 20, err  # summed every 10 s, not one line per connection
+    counted = sum(int(m) for m in re.findall(r"refused (\d+) connection", err))
+    assert counted >= 1000, err
+
+
 def test_secure_run_with_passwords_over_tcp(procs, tmp_path, clean):
     """``railvbi certs --auth password``: Zenoh user/password instead of client certificates,
     here over plain TCP. A wrong password cannot connect; the run is the clean one."""

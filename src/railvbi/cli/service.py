@@ -48,6 +48,13 @@ def add_parser(sub) -> None:
         action="store_true",
         help="only errors on stderr (no join/finish lines, no progress bar)",
     )
+    p.add_argument(
+        "--no-gate",
+        dest="gate",
+        action="store_false",
+        help="router: let Zenoh listen itself, without the gate that drops connections which "
+        "send nothing (docs/guide/security.md)",
+    )
     add_check_arguments(p)
     p.add_argument("--checked", action="store_true", help=argparse.SUPPRESS)  # by the launcher
     p.add_argument(

@@ -342,8 +342,43 @@ def _interface(args, sc, run_id, transport, log, identity=None) -> int:
 ROUTER_MAX_MESSAGE = 64 << 20  # [bytes] an open router's max_message_size (Zenoh's own: 1 GiB)
 
 
+ROUTER_ACCEPT = {  # Zenoh's own accept limits, behind the gate (defaults: 100 and 10 s)
+    "transport/unicast/accept_pending": 1024,
+    "transport/unicast/accept_timeout": 2000,
+}
+
+
+def raise_open_file_limit(want: int = 1 << 16) -> int:
+    """Raise this process's soft open-file limit towards ``want`` (at most the hard limit);
+    returns the soft limit now in force."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    target = want if hard == resource.RLIM_INFINITY else min(want, hard)
+    if soft != resource.RLIM_INFINITY and soft < target:
+        try:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+            soft = target
+        except (ValueError, OSError):
+            pass
+    return soft if soft != resource.RLIM_INFINITY else want
+
+
+def _gated(listen: list[str]):
+    """(public endpoint, (host, port), protocol) of each tcp/ or tls/ endpoint; others None."""
+    from railvbi.distributed.zenoh_transport import endpoint_host
+
+    out = []
+    for e in listen:
+        hp = endpoint_host(e)
+        proto = e.split("/", 1)[0]
+        out.append((e, hp, proto) if hp is not None and proto in ("tcp", "tls") else (e, None, proto))
+    return out
+
+
 def _router(args, log, identity=None) -> int:
     from railvbi.distributed.protocol import session_lease
+    from railvbi.distributed.router_gate import MAX_PENDING, Gate
     from railvbi.distributed.zenoh_transport import TransportError, open_router
 
     tls = identity is not None and identity.tls
@@ -361,11 +396,44 @@ def _router(args, log, identity=None) -> int:
         settings = {} if args.config else {"transport/link/rx/max_message_size": ROUTER_MAX_MESSAGE}
     # the router's own silence (paused, stalled) is waited for as long as the run's timeouts
     lease = session_lease(args.join_timeout, args.step_timeout)
-    settings = {**settings, "transport/link/tx/lease": int(round(lease * 1000))}
+    settings = {**ROUTER_ACCEPT, **settings, "transport/link/tx/lease": int(round(lease * 1000))}
+    files = raise_open_file_limit()
+    pending = max(64, min(MAX_PENDING, (files - 512) // 2))
+
+    def shout(text: str) -> None:  # refusals are logged even with --quiet
+        print(f"railvbi service router: {text}", file=sys.stderr, flush=True)
+
+    # every tcp/ and tls/ endpoint is the gate's; Zenoh listens behind it on loopback
+    gates: list[Gate] = []
+    inner: list[str] = []
     try:
-        session = open_router(listen, args.config, settings)
-    except TransportError as exc:
-        raise ServiceError(str(exc)) from None
+        for endpoint, hp, proto in _gated(listen):
+            if hp is None or not getattr(args, "gate", True):
+                inner.append(endpoint)
+                continue
+            port = free_port()
+            try:
+                gate = Gate(
+                    hp,
+                    ("127.0.0.1", port),
+                    proto == "tls",
+                    shout,
+                    max_pending=pending,
+                )
+            except OSError as exc:
+                raise ServiceError(f"cannot listen on {endpoint}: {exc.strerror or exc}") from None
+            gates.append(gate)
+            inner.append(f"{proto}/127.0.0.1:{port}")
+        try:
+            session = open_router(inner, args.config, settings)
+        except TransportError as exc:
+            raise ServiceError(str(exc)) from None
+        for gate in gates:
+            gate.start()
+    except BaseException:
+        for gate in gates:
+            gate.stop()
+        raise
     how = ""
     if identity is not None:
         auth = {"tls": "mutual TLS", "password": "user/password", "both": "mutual TLS + user/password"}
@@ -377,6 +445,8 @@ def _router(args, log, identity=None) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
+        for gate in gates:
+            gate.stop()
         session.close()
 
 
