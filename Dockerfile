@@ -25,21 +25,23 @@ ARG BASE=python:3.11-slim
 FROM ${BASE} AS deps
 # "" : from the package index; "--no-index --find-links /tmp/wheels" : only from the wheelhouse
 ARG RAILVBI_PIP_OPTS=""
-ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_ROOT_USER_ACTION=ignore PYTHONDONTWRITEBYTECODE=1
+# the time of every .pyc's source check: pip compiles hash-based .pyc files (no build time in them)
+ARG SOURCE_DATE_EPOCH=1704067200
+ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_ROOT_USER_ACTION=ignore PYTHONDONTWRITEBYTECODE=1 \
+    SOURCE_DATE_EPOCH=${SOURCE_DATE_EPOCH}
 COPY wheelhouse/ /tmp/wheels/
-COPY pyproject.toml /tmp/build/
+# exactly the pinned wheels, each checked against its hash (deploy/build_image.py --update-lock)
+COPY deploy/requirements.lock /tmp/build/
 RUN python3 -m venv /opt/railvbi \
-    && /opt/railvbi/bin/python -c "import subprocess, sys, tomllib; \
-doc = tomllib.load(open('/tmp/build/pyproject.toml', 'rb')); \
-deps = doc['build-system']['requires'] + doc['project']['dependencies']; \
-import os; opts = os.environ['RAILVBI_PIP_OPTS'].split(); \
-subprocess.check_call([sys.executable, '-m', 'pip', 'install', '--no-cache-dir', *opts, *deps])" \
+    && /opt/railvbi/bin/python -m pip install --no-cache-dir $RAILVBI_PIP_OPTS --no-deps \
+       --require-hashes -r /tmp/build/requirements.lock \
     && find /opt/railvbi/lib -depth -type d -name tests -path '*/site-packages/*' -exec rm -rf {} +
 
 # ---------------------------------------------------------------------------------------------
 # Stage 2: the image: the environment of stage 1, then the project itself (no dependencies to
 # fetch: they are all installed already, and the build backend too).
 FROM ${BASE}
+ARG SOURCE_DATE_EPOCH=1704067200
 ENV PATH=/opt/railvbi/bin:$PATH \
     LANG=C.UTF-8 \
     PYTHONDONTWRITEBYTECODE=1 \
@@ -62,13 +64,18 @@ COPY scenarios/ /app/scenarios/
 COPY deploy/zenoh-client.json5 deploy/zenoh-router.json5 /app/deploy/
 COPY deploy/entrypoint.sh /usr/local/bin/railvbi-entrypoint
 
-# The entrypoint runs railvbi as the unprivileged user railvbi (uid 1000), or, when
-# RAILVBI_RUN_AS_OWNER_OF names a folder, as that folder's owner (the interface writes its
-# results into the ./out mount as the user who owns ./out). `docker run --user` also works.
-RUN useradd --create-home --uid 1000 --user-group railvbi \
+# The image runs as the unprivileged user railvbi (uid 1000, USER below). Started as root
+# anyway (`docker run --user 0`), the entrypoint still switches to that user, or, when
+# RAILVBI_RUN_AS_OWNER_OF names a folder, to that folder's owner.
+RUN useradd --no-log-init --create-home --uid 1000 --user-group railvbi \
     && mkdir -p /out \
     && chown railvbi:railvbi /out \
     && chmod 0755 /usr/local/bin/railvbi-entrypoint
+
+# Not root: the unprivileged user railvbi (uid 1000). docker-compose.yml runs every container
+# as the owner of ./out instead (user: RUN_UID:RUN_GID), with no capabilities and a read-only
+# root file system; `docker run --user UID:GID` does the same by hand.
+USER 1000:1000
 
 # The Zenoh router listens here (railvbi service router --listen tcp/0.0.0.0:7447).
 EXPOSE 7447

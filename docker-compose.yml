@@ -49,8 +49,9 @@
 # VEHICLES (--expect-vehicles) and exits 2 naming both counts. Every variable and its default:
 # deploy/compose.env.example.
 #
-# Output files belong to the owner of ./out (the interface runs as that user; create ./out
-# before the run: if docker creates it, root owns it).
+# Output files belong to the owner of ./out: every container runs as that user (RUN_UID and
+# RUN_GID, never root; create ./out before the run: if docker creates it, root owns it and the
+# containers' user cannot write there).
 #
 # Networks: every service is on the internal network `run` (no route out of this machine). To
 # reach the router from the host (a participant or `railvbi replay --republish` there), add
@@ -60,9 +61,27 @@
 # run, finalizes run.mcap and exits 130, well within stop_grace_period. The other services stop
 # on SIGTERM (or on the interface's abort).
 
+# Hardening of every container (docs/guide/containers.md): the user of the run (RUN_UID:RUN_GID,
+# the owner of ./out, never root: `railvbi compose env|up` sets it), no capabilities, no
+# privilege gain (setuid binaries do nothing), a read-only root file system with in-memory
+# /tmp and /run/railvbi, and memory and process limits (MEM_LIMIT from the scenario's size).
+x-hardening: &hardening
+  user: "${RUN_UID:-1000}:${RUN_GID:-1000}"
+  cap_drop:
+    - ALL
+  security_opt:
+    - no-new-privileges:true
+  read_only: true
+  tmpfs:
+    - /tmp:mode=1777,size=256m
+    - /run/railvbi:mode=1777,size=8m
+  pids_limit: 256  # a literal: compose v1 takes no variable here
+
 x-railvbi: &railvbi
+  <<: *hardening
   image: ${IMAGE:-railvbi:latest}
   restart: "no"
+  mem_limit: ${MEM_LIMIT:-1g}
   networks:
     - run
   # A name that no longer resolves (the router's, once it is gone) takes the resolver 2 x 5 s
@@ -77,11 +96,11 @@ x-railvbi: &railvbi
   # readable only by the user the service runs as.
   environment:
     RAILVBI_IDENTITY: /run/secrets/railvbi
-  tmpfs:
-    - /run/railvbi
 
 services:
   router:
+    <<: *hardening
+    mem_limit: 256m
     build:
       context: .
       args:
@@ -104,8 +123,6 @@ services:
       - "${STEP_TIMEOUT:-10}"
     environment:
       RAILVBI_IDENTITY: /run/secrets/railvbi
-    tmpfs:
-      - /run/railvbi
     networks:
       - run
     healthcheck:
@@ -148,7 +165,6 @@ services:
       - /out
     environment:
       RAILVBI_IDENTITY: /run/secrets/railvbi
-      RAILVBI_RUN_AS_OWNER_OF: /out
     volumes:
       - ${SCENARIOS_DIR:-./scenarios}:/app/scenarios:ro
       - ${OUT_DIR:-./out}:/out

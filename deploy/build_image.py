@@ -27,12 +27,15 @@ debootstrap, no Docker engine).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 import tomllib
@@ -43,6 +46,7 @@ DEFAULT_TAG = "railvbi:latest"
 DEFAULT_BASE = "railvbi-base:bookworm"
 DEFAULT_SUITE = "bookworm"
 DEFAULT_MIRROR = "http://deb.debian.org/debian"
+DEFAULT_EPOCH = 1704067200  # 2024-01-01: every file time of the image (SOURCE_DATE_EPOCH overrides)
 PACKAGES = ("python3", "python3-venv", "ca-certificates")
 # removed from the root file system before the import: not needed at run time
 TRIM = (
@@ -184,21 +188,124 @@ def requirements(pyproject: Path) -> list[str]:
     return list(doc["build-system"]["requires"]) + list(doc["project"]["dependencies"])
 
 
-def make_wheelhouse(wheelhouse: Path, info: dict) -> int:
-    """Download every dependency as a wheel for the base's Python; returns the wheel count."""
+LOCK = ROOT / "deploy" / "requirements.lock"
+
+
+def _canonical(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def _wheel_name_version(path: Path) -> tuple[str, str]:
+    name, version = path.name.split("-")[:2]
+    return _canonical(name), version
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_lock(path: Path) -> dict[str, tuple[str, set[str]]]:
+    """The pins of a lock file: canonical name -> (version, sha256 hashes)."""
+    pins: dict[str, tuple[str, set[str]]] = {}
+    text = path.read_text().replace("\\\n", " ")
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        spec, *opts = line.split()
+        name, _, version = spec.partition("==")
+        hashes = {o.split(":", 1)[1] for o in opts if o.startswith("--hash=sha256:")}
+        pins[_canonical(name)] = (version, hashes)
+    return pins
+
+
+def write_lock(wheelhouse: Path, path: Path, names: set[str]) -> int:
+    """Pin every wheel of ``wheelhouse`` whose name is in ``names`` (the download's result),
+    with its sha256: ``pip install --require-hashes -r`` then installs exactly those files."""
+    lines = [
+        "# The image's Python dependencies, pinned with their hashes (written by",
+        "# `python3 deploy/build_image.py --update-lock`; the wheels of the base image's Python",
+        "# 3.11 on x86_64 glibc). The Dockerfile installs exactly these:",
+        "# pip install --require-hashes --no-deps -r deploy/requirements.lock",
+    ]
+    wheels = sorted(wheelhouse.glob("*.whl"), key=lambda w: _wheel_name_version(w))
+    count = 0
+    for w in wheels:
+        name, version = _wheel_name_version(w)
+        if name in names:
+            lines.append(f"{name}=={version} --hash=sha256:{_sha256(w)}")
+            count += 1
+    path.write_text("\n".join(lines) + "\n")
+    return count
+
+
+def missing_wheels(wheelhouse: Path, lock: Path) -> list[str]:
+    """The pins of ``lock`` with no wheel of that name, version and hash in ``wheelhouse``."""
+    have: dict[tuple[str, str], set[str]] = {}
+    for w in wheelhouse.glob("*.whl"):
+        have.setdefault(_wheel_name_version(w), set()).add(_sha256(w))
+    return [
+        f"{name}=={version}"
+        for name, (version, hashes) in read_lock(lock).items()
+        if not have.get((name, version), set()) & hashes
+    ]
+
+
+def _download_command(wheelhouse: Path, info: dict) -> list[str]:
     major, minor = info["version"]
-    if (major, minor) < (3, 11):
-        raise StepFailed(f"the base image has Python {major}.{minor}; railvbi needs >= 3.11")
-    wheelhouse.mkdir(exist_ok=True)
     cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:"]
     cmd += ["--dest", str(wheelhouse), "--python-version", f"{major}.{minor}"]
     cmd += ["--implementation", "cp", "--abi", f"cp{major}{minor}"]
     for tag in platform_tags(info["machine"], info["libc"][1]):
         cmd += ["--platform", tag]
-    cmd += requirements(ROOT / "pyproject.toml")
-    log("wheelhouse: pip download " + " ".join(requirements(ROOT / "pyproject.toml")))
-    run(cmd)
-    return len(list(wheelhouse.glob("*.whl")))
+    return cmd
+
+
+def make_wheelhouse(
+    wheelhouse: Path, info: dict, offline: bool = False, update_lock: bool = False
+) -> int:
+    """The wheels of deploy/requirements.lock in ``wheelhouse``: nothing is downloaded when
+    they are all there (a complete wheelhouse builds with no network at all), else only the
+    pinned files (``pip download --require-hashes``). ``update_lock``: resolve pyproject.toml's
+    requirements anew and pin the result. Returns the number of pinned wheels."""
+    major, minor = info["version"]
+    if (major, minor) < (3, 11):
+        raise StepFailed(f"the base image has Python {major}.{minor}; railvbi needs >= 3.11")
+    wheelhouse.mkdir(exist_ok=True)
+    if update_lock or not LOCK.is_file():
+        if offline:
+            raise Usage(f"--offline: {LOCK} is missing; make it once with a network (--update-lock)")
+        fresh = Path(tempfile.mkdtemp(prefix="railvbi-wheels-"))
+        try:
+            cmd = _download_command(fresh, info) + requirements(ROOT / "pyproject.toml")
+            log("wheelhouse: pip download " + " ".join(requirements(ROOT / "pyproject.toml")))
+            run(cmd)
+            names = {_wheel_name_version(w)[0] for w in fresh.glob("*.whl")}
+            for w in fresh.glob("*.whl"):
+                shutil.copy2(w, wheelhouse / w.name)
+        finally:
+            shutil.rmtree(fresh, ignore_errors=True)
+        n = write_lock(wheelhouse, LOCK, names)
+        log(f"wheelhouse: {LOCK.relative_to(ROOT)} pins {n} wheels")
+    missing = missing_wheels(wheelhouse, LOCK)
+    if missing and offline:
+        raise Usage(
+            f"--offline: the wheelhouse lacks {len(missing)} pinned wheel(s) of "
+            f"{LOCK.relative_to(ROOT)}: {', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}"
+        )
+    if missing:
+        log(f"wheelhouse: downloading {len(missing)} pinned wheel(s): {', '.join(missing[:5])}")
+        run([*_download_command(wheelhouse, info), "--no-deps", "--require-hashes", "-r", str(LOCK)])
+        still = missing_wheels(wheelhouse, LOCK)
+        if still:
+            raise StepFailed(f"pip download did not provide {', '.join(still)}")
+    else:
+        log("wheelhouse: complete (every pin of deploy/requirements.lock, hashes match): no download")
+    return len(read_lock(LOCK))
 
 
 def deps_tag(tag: str) -> str:
@@ -209,11 +316,17 @@ def deps_tag(tag: str) -> str:
     return f"{name}-deps:{version}"
 
 
-def build(tag: str, base: str, no_cache: bool) -> None:
+def build_tag(tag: str) -> str:
+    """Tag of the layered build (the build cache of the next build): ``name-build:version``."""
+    return deps_tag(tag).replace("-deps:", "-build:")
+
+
+def build(tag: str, base: str, no_cache: bool, epoch: int) -> None:
     """The dependency stage (tagged, so that it is not left as a dangling image), then the
-    image; both with no network."""
+    image; both with no network, with SOURCE_DATE_EPOCH (hash-based .pyc files)."""
     cmd = ["docker", "build", "--network", "none", "--build-arg", f"BASE={base}"]
     cmd += ["--build-arg", "RAILVBI_PIP_OPTS=--no-index --find-links /tmp/wheels"]
+    cmd += ["--build-arg", f"SOURCE_DATE_EPOCH={epoch}"]
     if no_cache:
         cmd.append("--no-cache")
     # the legacy builder: a plain `docker build` needs no buildx plugin on any engine version
@@ -221,6 +334,58 @@ def build(tag: str, base: str, no_cache: bool) -> None:
     for target in (["--target", "deps", "--tag", deps_tag(tag)], ["--tag", tag]):
         log(f"image: {' '.join(cmd + target)} {ROOT}")
         run([*cmd, *target, str(ROOT)], env=env)
+
+
+def _changes(config: dict) -> list[str]:
+    """``docker import --change`` lines that give an image the run settings of ``config``."""
+    out = [f"ENV {e}" for e in config.get("Env") or []]
+    if config.get("WorkingDir"):
+        out.append(f"WORKDIR {config['WorkingDir']}")
+    if config.get("User"):
+        out.append(f"USER {config['User']}")
+    out += [f"EXPOSE {port}" for port in sorted(config.get("ExposedPorts") or {})]
+    if config.get("Entrypoint"):
+        out.append(f"ENTRYPOINT {json.dumps(config['Entrypoint'])}")
+    if config.get("Cmd"):
+        out.append(f"CMD {json.dumps(config['Cmd'])}")
+    return [a for c in out for a in ("--change", c)]
+
+
+def normalize(tag: str, epoch: int, workdir: Path | None) -> str:
+    """Make ``tag`` reproducible: its file system (``docker export``) as one layer whose tar
+    has its members sorted by name, every time ``epoch`` and owners by number only, imported
+    again with the same run settings. The layered build stays as ``build_tag(tag)`` (the cache
+    of the next build). Two builds from the same inputs give the same layer digest (the image
+    id still differs: the engine stamps the import time into the image config). Returns the
+    layer digest."""
+    config = json.loads(run(["docker", "image", "inspect", tag]).stdout)[0]["Config"]
+    run(["docker", "tag", tag, build_tag(tag)])
+    cid = run(["docker", "create", tag]).stdout.strip()
+    tmp = Path(tempfile.mkdtemp(prefix="railvbi-export-", dir=workdir))
+    try:
+        raw, flat = tmp / "export.tar", tmp / "image.tar"
+        with open(raw, "wb") as f:
+            proc = subprocess.run(["docker", "export", cid], stdout=f, stderr=subprocess.PIPE)
+        if proc.returncode != 0:
+            raise StepFailed(f"docker export {cid}: {proc.stderr.decode(errors='replace')}")
+        with tarfile.open(raw) as src, tarfile.open(flat, "w", format=tarfile.GNU_FORMAT) as dst:
+            for m in sorted(src.getmembers(), key=lambda m: m.name):
+                m.mtime = epoch
+                m.uname = m.gname = ""
+                m.pax_headers = {}
+                dst.addfile(m, src.extractfile(m) if m.isreg() else None)
+        raw.unlink()
+        message = f"railvbi image, one reproducible layer (SOURCE_DATE_EPOCH={epoch})"
+        run(["docker", "import", *_changes(config), "--message", message, str(flat), tag])
+    finally:
+        subprocess.run(["docker", "rm", cid], capture_output=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+    return layers(tag)[-1]
+
+
+def layers(tag: str) -> list[str]:
+    """The digests of the image's layers (uncompressed tars: RootFS.Layers)."""
+    return json.loads(run(["docker", "image", "inspect", tag]).stdout)[0]["RootFS"]["Layers"]
 
 
 def image_size(tag: str) -> int:
@@ -244,7 +409,25 @@ def main(argv=None) -> int:
     p.add_argument("--mirror", default=DEFAULT_MIRROR, help=f"Debian mirror (default {DEFAULT_MIRROR})")
     p.add_argument("--workdir", type=Path, help="where the root file system is made (default: /tmp)")
     p.add_argument("--no-cache", action="store_true", help="docker build --no-cache")
+    p.add_argument(
+        "--offline",
+        action="store_true",
+        help="use no network at all: the base image must exist and the wheelhouse hold every "
+        "pin of deploy/requirements.lock (else exit 2 naming what is missing)",
+    )
+    p.add_argument(
+        "--update-lock",
+        action="store_true",
+        help="resolve pyproject.toml's dependencies anew (network) and rewrite "
+        "deploy/requirements.lock with the wheels' hashes",
+    )
+    p.add_argument(
+        "--layers",
+        action="store_true",
+        help="keep docker build's layers (faster, not reproducible) instead of one normalized layer",
+    )
     args = p.parse_args(argv)
+    epoch = int(os.environ.get("SOURCE_DATE_EPOCH", DEFAULT_EPOCH))
     if args.workdir is not None and not args.workdir.is_dir():
         p.error(f"--workdir {args.workdir}: not a folder")
     t_all = time.monotonic()
@@ -252,20 +435,27 @@ def main(argv=None) -> int:
         check_docker()
         t0 = time.monotonic()
         if args.new_base or not image_exists(args.base):
+            if args.offline:
+                raise Usage(
+                    f"--offline: the base image {args.base} does not exist (debootstrap needs a mirror)"
+                )
             make_base(args.base, args.suite, args.mirror, args.workdir)
             log(f"base: {args.base} made in {time.monotonic() - t0:.1f} s")
         else:
             log(f"base: using the existing image {args.base} (--new-base makes it again)")
         t0 = time.monotonic()
         info = base_python(args.base)
-        n = make_wheelhouse(ROOT / "wheelhouse", info)
+        n = make_wheelhouse(ROOT / "wheelhouse", info, args.offline, args.update_lock)
         py = ".".join(map(str, info["version"]))
         log(
             f"wheelhouse: {n} wheels for Python {py} on {info['machine']} "
             f"(glibc {info['libc'][1]}) in {time.monotonic() - t0:.1f} s"
         )
         t0 = time.monotonic()
-        build(args.tag, args.base, args.no_cache)
+        build(args.tag, args.base, args.no_cache, epoch)
+        if not args.layers:
+            digest = normalize(args.tag, epoch, args.workdir)
+            log(f"image: one reproducible layer {digest}")
         size = image_size(args.tag)
         log(f"image: {args.tag} built in {time.monotonic() - t0:.1f} s, {size / 1e6:.0f} MB")
     except Usage as exc:

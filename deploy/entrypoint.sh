@@ -1,7 +1,9 @@
 #!/bin/sh
 # Entrypoint of the railvbi image: `railvbi ARGS...` as an unprivileged user.
 #
-# Started as root (the image's default), it switches to
+# The image's default user is railvbi (uid 1000), and docker-compose.yml sets the user of the
+# run (the owner of ./out): the entrypoint then copies the identity and runs railvbi. Started
+# as root anyway (`docker run --user 0`), it switches to
 #   - the owner of the folder named by RAILVBI_RUN_AS_OWNER_OF, if that is set (compose sets it
 #     to /out for the interface, so that the results belong to whoever owns ./out on the host);
 #   - else the user railvbi (uid 1000).
@@ -28,6 +30,7 @@ copy_identity() {  # $1 $2: the uid and gid that will own the copy
 }
 if [ "$(id -u)" != 0 ]; then
     copy_identity "" ""
+    export HOME=/tmp  # a --user without a home; the root file system may be read-only
     exec railvbi "$@"
 fi
 if [ -n "${RAILVBI_RUN_AS_OWNER_OF:-}" ]; then

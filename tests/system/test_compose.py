@@ -186,7 +186,8 @@ def test_every_run_service_is_a_client_of_the_router(compose):
         assert router.secure == secure
         for name in SERVICES:
             assert svcs[name]["environment"]["RAILVBI_IDENTITY"] == IDENTITY_MOUNT, name
-            assert svcs[name]["tmpfs"] == [IDENTITY.rsplit("/", 1)[0]], name
+            mounts = {t.split(":")[0] for t in svcs[name]["tmpfs"]}
+            assert mounts == {"/tmp", IDENTITY.rsplit("/", 1)[0]}, name
         for name in RUN_SERVICES:
             args = service_args(svcs[name])
             assert args.mode == "client", name
@@ -361,8 +362,26 @@ def test_interface_stops_on_sigint_and_writes_to_the_out_mount(compose):
     assert grace and int(grace.group(1)) >= 10, iface["stop_grace_period"]
     assert service_args(iface).out == OUT
     assert f"./out:{OUT}" in iface["volumes"]
-    # the entrypoint runs the interface as the owner of the bind mount (the host user)
-    assert iface["environment"]["RAILVBI_RUN_AS_OWNER_OF"] == OUT
+    # every container runs as the owner of the bind mount (RUN_UID:RUN_GID), never root
+    assert iface["user"] == "1000:1000"  # (the default: the image's user)
+    assert (
+        load_compose({"RUN_UID": "4242", "RUN_GID": "4343"})["services"]["interface"]["user"]
+        == "4242:4343"
+    )
+
+
+def test_every_service_is_hardened(compose):
+    """No root, no capabilities, no privilege gain, a read-only root file system (tmpfs for
+    what is written), memory and pids limits, in every service (the router too)."""
+    for name in SERVICES:
+        svc = compose["services"][name]
+        assert svc["user"] == "1000:1000", name
+        assert svc["cap_drop"] == ["ALL"] and "cap_add" not in svc, name
+        assert svc["security_opt"] == ["no-new-privileges:true"], name
+        assert svc["read_only"] is True, name
+        assert svc["pids_limit"] == 256, name
+        assert re.fullmatch(r"\d+[mg]", str(svc["mem_limit"])), name
+        assert "privileged" not in svc, name
 
 
 def test_interface_depends_on_every_participant(compose):
@@ -431,7 +450,16 @@ def test_dockerfile_builds_a_small_railvbi_image_on_a_chosen_base():
     froms = [rest for word, rest in ins if word == "FROM"]
     assert froms == ["${BASE} AS deps", "${BASE}"]
     runs = " ".join(rest for word, rest in ins if word == "RUN")
-    assert "'pip', 'install', '--no-cache-dir'" in runs and "pip install --no-cache-dir" in runs
+    assert runs.count("pip install --no-cache-dir") == 2
+    # the dependencies: exactly the pinned wheels, each checked against its hash
+    assert "--no-deps --require-hashes -r /tmp/build/requirements.lock" in re.sub(r"\s+", " ", runs)
+    lock = (ROOT / "deploy" / "requirements.lock").read_text().splitlines()
+    pins = [line for line in lock if line and not line.startswith("#")]
+    assert pins and all(re.fullmatch(r"[a-z0-9-]+==\S+ --hash=sha256:[0-9a-f]{64}", p) for p in pins)
+    names = {p.split("==")[0] for p in pins}
+    assert {"numpy", "scipy", "eclipse-zenoh", "mcap", "setuptools", "wheel"} <= names
+    # not root: the image's user
+    assert [rest for word, rest in ins if word == "USER"] == ["1000:1000"]
     entry = [rest for word, rest in ins if word == "ENTRYPOINT"]
     assert entry and json.loads(entry[-1]) == ["/usr/local/bin/railvbi-entrypoint"]
     script = (ROOT / "deploy" / "entrypoint.sh").read_text()

@@ -206,8 +206,8 @@ def inproc_in_image(image_tag: str, out: Path) -> bytes:
         "none",
         "--name",
         f"{SESSION}-inproc-{uuid.uuid4().hex[:4]}",
-        "-e",
-        "RAILVBI_RUN_AS_OWNER_OF=/out",
+        "--user",
+        f"{UNPRIVILEGED[0]}:{UNPRIVILEGED[1]}",
         "-v",
         f"{out}:/out",
         image_tag,
@@ -247,11 +247,29 @@ def test_image_builds_offline_from_debian_packages_and_a_wheelhouse(image):
     finally:
         docker("rm", "-f", name, check=False)
     assert len(top) == 1 and top[0].split()[1] == "1000" and "service router" in top[0], top
-    base_layers = json.loads(docker("image", "inspect", build["base"]).stdout)[0]["RootFS"]["Layers"]
     layers = json.loads(docker("image", "inspect", tag).stdout)[0]["RootFS"]["Layers"]
-    assert layers[: len(base_layers)] == base_layers
+    assert len(layers) == 1  # the file system, normalized into one reproducible layer
+    assert f"image: one reproducible layer {layers[0]}" in build["log"], build["log"]
     size = int(docker("image", "inspect", "--format", "{{.Size}}", tag).stdout)
     print(f"\nimage {tag}: built in {build['seconds']:.0f} s, {size / 1e6:.0f} MB")
+
+
+def test_a_second_offline_build_from_scratch_gives_the_same_layer(image):
+    """deploy/build_image.py --offline --no-cache again, from the same inputs (base image,
+    wheelhouse complete for deploy/requirements.lock, sources): nothing is downloaded (it
+    would fail: no index is reachable through PIP_INDEX_URL), and the image's layer digest is
+    the first build's (hash-based .pyc files, every file time SOURCE_DATE_EPOCH, sorted tar)."""
+    tag, build = image
+    second = f"{SESSION}-again:latest"
+    cmd = [sys.executable, str(ROOT / "deploy" / "build_image.py"), "--tag", second]
+    cmd += ["--base", build["base"], "--offline", "--no-cache"]
+    env = {**os.environ, "PIP_INDEX_URL": "http://127.0.0.1:9/simple", "PIP_RETRIES": "0"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1200, env=env)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert "complete (every pin of deploy/requirements.lock, hashes match): no download" in proc.stderr
+    first = json.loads(docker("image", "inspect", tag).stdout)[0]["RootFS"]["Layers"]
+    again = json.loads(docker("image", "inspect", second).stdout)[0]["RootFS"]["Layers"]
+    assert again == first
 
 
 # ---------------------------------------------------------------------------------------------
@@ -369,6 +387,46 @@ def test_interrupted_compose_up_exits_130_with_a_finalized_log(image, tmp_path, 
     )
     assert s["end"]["kind"] == "abort" and "interrupted" in s["end"]["reason"]
     assert not (out / "histories.csv").exists()
+
+
+def test_every_container_runs_unprivileged_with_limits(image, tmp_path):
+    """Every container of the secure stack, inspected while the run steps: the user of the
+    run (the output folder's owner, not root, uid and gid both), no effective or bounding
+    capability, no-new-privileges, a read-only root file system (writes to / fail, /tmp and
+    /run/railvbi are tmpfs), and memory and pids limits (the run containers' memory from the
+    scenario: MEM_LIMIT)."""
+    tag, _ = image
+    out = tmp_path / "out"
+    stack = make_stack(tag, "hard", out, long_train(tmp_path / "sc"))
+    try:
+        stack.up()
+        wait_for_steps(out / "run.mcap", 20, 180)
+        states = [c for c in stack.containers() if c.running]
+        assert {c.service for c in states} >= {"router", "interface", "bridge", "vehicle0"}, states
+        inspected = json.loads(docker("inspect", *[c.id for c in states]).stdout)
+        mem = {c: int(stack.env["MEM_LIMIT"].rstrip("m")) << 20 for c in ("interface", "bridge")}
+        for c, info in zip(states, inspected, strict=True):
+            host = info["HostConfig"]
+            assert info["Config"]["User"] == f"{UNPRIVILEGED[0]}:{UNPRIVILEGED[1]}", c.name
+            assert host["CapDrop"] == ["ALL"] and not host["CapAdd"], (c.name, host["CapDrop"])
+            assert "no-new-privileges:true" in host["SecurityOpt"], c.name
+            assert host["ReadonlyRootfs"] is True, c.name
+            assert set(host["Tmpfs"]) == {"/tmp", "/run/railvbi"}, c.name
+            assert host["PidsLimit"] == 256 and host["Memory"] > 0, c.name
+            if c.service in mem:
+                assert host["Memory"] == mem[c.service], c.name
+            status = docker("exec", c.id, "cat", "/proc/1/status").stdout
+            fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+            assert fields["Uid"].split()[:2] == [str(UNPRIVILEGED[0])] * 2, (c.name, fields["Uid"])
+            assert fields["Gid"].split()[0] == str(UNPRIVILEGED[1]), c.name
+            for cap in ("CapEff", "CapPrm", "CapBnd"):
+                assert int(fields[cap], 16) == 0, (c.name, cap, fields[cap])
+            assert fields["NoNewPrivs"].strip() == "1", c.name
+            write = docker("exec", c.id, "sh", "-c", "touch /app/x", check=False)
+            assert write.returncode != 0 and "Read-only" in write.stderr, (c.name, write)
+    finally:
+        stack.down()
+    assert left_behind(stack.project) == []
 
 
 def _plain_compose(project: str, env_file: Path, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -167,6 +167,7 @@ def compose_env(settings: RunSettings) -> dict[str, str]:
             f"--image {settings.image!r}: not an image reference (NAME[:TAG] with a lowercase "
             "name, e.g. railvbi:latest)"
         )
+    uid, gid = run_user(Path(settings.out))
     return {
         "SCENARIO": f"{CONTAINER_SCENARIOS}/{path.name}",
         "SCENARIOS_DIR": str(path.resolve().parent),
@@ -179,11 +180,60 @@ def compose_env(settings: RunSettings) -> dict[str, str]:
         # the services' --secure (empty: none) and the scheme of the router's endpoint
         "SECURE": IDENTITY if settings.secure else "",
         "LINK": "tls" if settings.secure else "tcp",
+        # hardening: every container runs as this user (no root, no capabilities), with these
+        # limits (docs/guide/containers.md)
+        "RUN_UID": str(uid),
+        "RUN_GID": str(gid),
+        "MEM_LIMIT": f"{memory_limit(sc) >> 20}m",
     }
+
+
+IMAGE_USER = (1000, 1000)  # the image's user railvbi
+PIDS_LIMIT = 256  # processes and threads of a container (docker-compose.yml's pids_limit)
+BASE_MEMORY = 384 << 20  # [B] Python, numpy, scipy, zenoh: measured 150-200 MB per service
+
+
+def memory_limit(sc) -> int:
+    """Memory limit [B] of a run container: twice the run's estimated peak (the interface and
+    the bridge hold the bridge's matrices) plus the interpreter's base, at least 512 MiB."""
+    from railvbi.analysis.work import estimate_work
+
+    est = estimate_work(sc).memory_bytes
+    return max(512 << 20, int(2 * est) + BASE_MEMORY)
+
+
+def run_user(out: Path) -> tuple[int, int]:
+    """The user every container runs as: the owner of the output folder (its files are then
+    theirs), else this user; never root (then the image's user, uid 1000)."""
+    try:
+        st = out.stat()
+        uid, gid = st.st_uid, st.st_gid
+    except OSError:
+        uid, gid = os.getuid(), os.getgid()
+    if uid == 0:
+        return IMAGE_USER
+    return uid, gid
 
 
 # ---------------------------------------------------------------------------------------------
 # the files of a run: identities and compose files
+
+
+def prepare_out(out: Path, uid: int, gid: int) -> None:
+    """Make the output folder, and let the containers' user (never root) write there: a
+    folder that root made (this process runs as root) is given to ``uid``:``gid``."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        st = out.stat()
+        if os.geteuid() == 0 and st.st_uid == 0 and uid != 0:
+            os.chown(out, uid, gid)
+            print(
+                f"railvbi compose: {out} belonged to root: given to uid {uid} (the containers' user)",
+                file=sys.stderr,
+                flush=True,
+            )
+    except OSError as exc:
+        raise ComposeError(f"--out {out}: {exc}") from None
 
 
 def _is_run_folder(folder: Path) -> bool:
@@ -205,6 +255,7 @@ def prepare_run(
     """
     settings = with_run_id(settings)
     env = compose_env(settings)
+    prepare_out(Path(env["OUT_DIR"]), int(env["RUN_UID"]), int(env["RUN_GID"]))
     base = Path(compose_file).resolve()
     if not base.is_file():
         raise ComposeError(
@@ -251,6 +302,10 @@ def _write_run_folder(folder: Path, settings: RunSettings, base: Path) -> Path:
             max_message_size=session_limit(sc),
         )
         (certs / "ca-key.pem").unlink()
+        if os.geteuid() == 0:  # the containers' user must read its own identity (0600 files)
+            uid, gid = run_user(Path(settings.out))
+            for path in [certs, *certs.rglob("*")]:
+                os.chown(path, uid, gid)
         text = secure_compose_text(folder, base, [n for n in names if n.startswith("vehicle")])
         (tmp / RUN_FILE).write_text(text)
         if folder.exists():
@@ -592,10 +647,6 @@ def _restore(previous: dict) -> None:
 def _run(settings: RunSettings, project: str, env: dict, files: list[Path], build, log, stream) -> int:
     stack = Stack(project, env, files)
     out = Path(env["OUT_DIR"])
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ComposeError(f"--out {out}: {exc}") from None
     log(
         f"project {project}, run {env['RUN_ID']}: {env['VEHICLES']} vehicle containers for "
         f"{settings.scenario}"
