@@ -53,7 +53,10 @@
 # RUN_GID, never root; create ./out before the run: if docker creates it, root owns it and the
 # containers' user cannot write there).
 #
-# Networks: every service is on the internal network `run` (no route out of this machine). To
+# Networks: every service is on the internal network `run` (no route out of this machine). The
+# host has an address on it, so every local user can reach the containers, unless `railvbi
+# compose up` runs as root: it then rejects other users' connections to the network's subnet
+# with an iptables rule while the run lasts (docs/guide/security.md). To
 # reach the router from the host (a participant or `railvbi replay --republish` there), add
 # deploy/compose.router-port.yml (-f docker-compose.yml -f deploy/compose.router-port.yml).
 #

@@ -429,6 +429,79 @@ def test_every_container_runs_unprivileged_with_limits(image, tmp_path):
     assert left_behind(stack.project) == []
 
 
+NOBODY = 65534
+
+
+def _connect_as(uid: int, host: str, port: int) -> str:
+    """ "connected", or why not, for a TCP connection from a process of user ``uid``."""
+    python = "/usr/bin/python3" if Path("/usr/bin/python3").exists() else sys.executable
+    code = (
+        "import socket, sys\n"
+        "try:\n"
+        f"    socket.create_connection(({host!r}, {port}), timeout=3).close(); print('connected')\n"
+        "except OSError as exc:\n"
+        "    print(f'blocked: {exc}')\n"
+    )
+    proc = subprocess.run(
+        ["setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups", python, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    return (proc.stdout + proc.stderr).strip()
+
+
+def test_unprivileged_host_users_cannot_reach_the_run_network(image, tmp_path):
+    """`railvbi compose up --insecure` (the open stack: the router takes anyone) as root: while
+    the run lasts, a host process of uid 65534 cannot connect to the router's container
+    address (the OUTPUT rule the stack installs), root can; when the run ends, the rules are
+    gone."""
+    if os.geteuid() != 0 or shutil.which("iptables") is None:
+        pytest.skip("needs root and iptables (the firewall rule of the run network)")
+    tag, _ = image
+    out = tmp_path / "out"
+    out.mkdir()
+    os.chown(out, *UNPRIVILEGED)
+    project = f"{SESSION}-iso"
+    scenario = long_train(tmp_path / "sc")
+    cmd = [*CLI, "compose", "up", str(scenario), "--out", str(out), "--image", tag, "-p", project]
+    proc = subprocess.Popen(
+        [*cmd, "--insecure"],
+        cwd=ROOT,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    seen: list[str] = []
+    try:
+        deadline = time.monotonic() + 180
+        for line in proc.stderr:
+            seen.append(line)
+            if "participants joined" in line:
+                break
+            assert time.monotonic() < deadline, "".join(seen)
+        assert any("closed to this host's users other than root" in x for x in seen), "".join(seen)
+        router = Stack(project, {}, [ROOT / "docker-compose.yml"], command=["true"]).service("router")
+        info = json.loads(docker("inspect", router[0].id).stdout)[0]
+        ip = next(iter(info["NetworkSettings"]["Networks"].values()))["IPAddress"]
+        nobody = _connect_as(NOBODY, ip, 7447)
+        root = _connect_as(0, ip, 7447)
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stderr.read()
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+    print(f"\nuid {NOBODY}: {nobody}; uid 0: {root}")
+    assert nobody.startswith("blocked"), nobody
+    assert root == "connected", root
+    rules = subprocess.run(["iptables", "-S", "OUTPUT"], capture_output=True, text=True).stdout
+    assert f"railvbi-{project}" not in rules, rules
+    assert left_behind(project) == [], "".join(seen) + rest
+
+
 def _plain_compose(project: str, env_file: Path, timeout: float = 300) -> subprocess.CompletedProcess:
     """The documented command, with the variables (and COMPOSE_FILE) from an env file."""
     tool = compose_command()

@@ -562,6 +562,79 @@ class Stack:
             docker("network", "rm", *nets, check=False)
 
 
+class HostFirewall:
+    """Keep the host's unprivileged users off a run network (Linux, root, iptables).
+
+    Docker gives the host an address on every bridge network, ``internal`` ones too, so any
+    local user can connect to the containers (measured: uid 65534 received 71 run messages of
+    the open stack in 3 s). :meth:`close_network` inserts, for the network's subnets, a rule
+    in the host's OUTPUT chain that rejects connections from every user but root
+    (``-m owner ! --uid-owner 0 -j REJECT``); :meth:`remove` deletes the rules again (the
+    stack calls it however the run ends; a SIGKILL leaves them: ``iptables -S OUTPUT | grep
+    railvbi`` lists them). Without root or iptables nothing is installed and ``reason`` says
+    why (docs/guide/security.md: who can reach the run network then).
+    """
+
+    def __init__(self, project: str):
+        self.comment = f"railvbi-{project}"[:256]
+        self.rules: list[list[str]] = []
+        self.reason = ""
+
+    def close_network(self, network: str) -> bool:
+        if os.geteuid() != 0:
+            self.reason = "not root: no firewall rule for the run network"
+            return False
+        if shutil.which("iptables") is None:
+            self.reason = "no iptables on this host: no firewall rule for the run network"
+            return False
+        info = docker("network", "inspect", network, check=False)
+        try:
+            subnets = [
+                c["Subnet"]
+                for c in json.loads(info.stdout)[0]["IPAM"]["Config"]
+                if ":" not in c.get("Subnet", ":")
+            ]
+        except (ValueError, IndexError, KeyError, TypeError):
+            subnets = []
+        if not subnets:
+            self.reason = f"network {network}: no IPv4 subnet found"
+            return False
+        for subnet in subnets:
+            match = ["OUTPUT", "-d", subnet, "-m", "owner", "!", "--uid-owner", "0"]
+            match += ["-m", "comment", "--comment", self.comment]
+            # TCP refused at once (a reset), anything else with an ICMP error
+            for rule in (
+                [*match, "-j", "REJECT"],
+                [*match[:3], "-p", "tcp", *match[3:], "-j", "REJECT", "--reject-with", "tcp-reset"],
+            ):
+                proc = subprocess.run(["iptables", "-I", *rule], capture_output=True, text=True)
+                if proc.returncode != 0:
+                    self.reason = f"iptables: {proc.stderr.strip()}"
+                    self.remove()
+                    return False
+                self.rules.append(rule)
+        return True
+
+    def remove(self) -> None:
+        for rule in self.rules:
+            subprocess.run(["iptables", "-D", *rule], capture_output=True)
+        self.rules.clear()
+
+
+def run_network(stack: Stack) -> str | None:
+    """The name of the stack's run network (``<project>_run``), if it exists."""
+    nets = docker(
+        "network",
+        "ls",
+        "--format",
+        "{{.Name}}",
+        "--filter",
+        f"label=com.docker.compose.project={stack.project}",
+        check=False,
+    ).stdout.split()
+    return next((n for n in nets if n.endswith("_run")), None)
+
+
 def run_status(states: list[ContainerState]) -> tuple[int, str]:
     """The run's exit status from the final container states, and a line saying why.
 
@@ -664,7 +737,18 @@ def _run(settings: RunSettings, project: str, env: dict, files: list[Path], buil
         )
     follower = None
     interrupted = False
+    firewall = HostFirewall(project)
     try:
+        # the network first, closed to the host's other users before any container starts
+        stack.run("up", "--no-start", "--build" if build else "--no-build")
+        net = run_network(stack)
+        if net is not None and firewall.close_network(net):
+            log(f"run network {net}: closed to this host's users other than root (iptables)")
+        else:
+            log(
+                f"warning: {firewall.reason or 'no run network found'}; every local user of "
+                "this host can connect to the containers"
+            )
         stack.up(build=build)
         follower = subprocess.Popen(
             stack.command("logs", "--follow", "--no-color"),
@@ -699,6 +783,7 @@ def _run(settings: RunSettings, project: str, env: dict, files: list[Path], buil
         log(f"exit status {status}; results in {out}")
         return status
     finally:
+        firewall.remove()
         if follower is not None and follower.poll() is None:
             follower.send_signal(signal.SIGTERM)
             try:
