@@ -789,6 +789,35 @@ def test_fault_across_containers_stops_everyone_naming_the_lost_participant(imag
     )
 
 
+def test_a_30_s_pause_within_a_60_s_step_timeout_is_survived(image, tmp_path):
+    """`docker pause` of a vehicle container for 30 s mid-run with --step-timeout 60 (Zenoh's
+    own 10 s lease aborted such a run after 10.6 s, blaming the router): the sessions' lease
+    follows the timeouts, the run goes on after `docker unpause` and finishes, exit 0,
+    histories.csv written."""
+    tag, _ = image
+    out = tmp_path / "out"
+    stack = make_stack(tag, "pause30", out, long_train(tmp_path / "sc"), step_timeout=60.0)
+    try:
+        stack.up(timeout=180)
+        wait_for_steps(out / "run.mcap", 150, 180)
+        victim = vehicle_services(stack)[2]
+        docker("pause", victim.id)
+        try:
+            time.sleep(30.0)
+            iface = stack.service("interface")[0]
+            assert iface.running, stack.logs(iface)  # nobody gave up during the pause
+        finally:
+            docker("unpause", victim.id)
+        states = stack.wait_exited(["interface"], timeout=600)
+        iface = next(c for c in states if c.service == "interface")
+        assert not iface.running and iface.exit_code == 0, stack.logs(iface)[-3000:]
+    finally:
+        stack.down()
+    assert left_behind(stack.project) == []
+    assert (out / "histories.csv").stat().st_size > 0
+    assert json.loads((out / "summary.json").read_text())["steps"] > 150
+
+
 def test_container_benchmark_quick_mode_runs(image, tmp_path):
     """``benchmarks/bench_containers.py`` (compose run vs the Zenoh floor in the same containers)
     runs on the real engine with the session's image, prints its table and writes its JSON."""

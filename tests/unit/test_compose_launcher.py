@@ -108,7 +108,8 @@ def test_prepare_run_secure_by_default_and_insecure_only_when_asked(tmp_path):
     assert not (run / "certs" / "ca-key.pem").exists()
     assert (run / "certs" / "vehicle0" / "key.pem").stat().st_mode & 0o777 == 0o600
     assert run.stat().st_mode & 0o777 == 0o700
-    assert [p.name for p in tmp_path.iterdir()] == ["run"]  # nothing else written beside it
+    # nothing else written beside it but the output folder (made for the containers' user)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "run"]
     open_env, open_files = prepare_run(
         RunSettings(YY, tmp_path / "out", secure=False), tmp_path / "unused", compose
     )

@@ -322,7 +322,8 @@ class Participant:
                     pending = f" (an unconfirmed {self._pending.kind.name} came: {self._pending.reason})"
                 if self._interface_alive:
                     pending += (
-                        "; the interface is frozen: still connected (liveliness token alive) but silent"
+                        "; the interface is still connected (liveliness token alive) but silent: "
+                        "frozen, or this process is cut off from it"
                     )
                 raise RunFailed(
                     f"{self.name}: no {what} from the interface within {timeout:g} s "

@@ -23,7 +23,8 @@ def frozen_hint(names) -> str:
     they = "it is" if len(names) == 1 else "they are"
     return (
         f"; {', '.join(names)} frozen: {they} still connected (liveliness token alive) but "
-        "sent nothing (a paused container, a stopped process, a stalled host)"
+        "sent nothing (a paused container, a stopped process, a stalled host, or a link cut "
+        "without a reset)"
     )
 
 
