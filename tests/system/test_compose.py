@@ -710,3 +710,43 @@ def test_interface_stop_signal_finalizes_the_recording_within_the_grace_period(o
     assert mcap is not None and mcap.statistics.message_count > 0
     assert not (stack.out / "summary.json").exists()
     assert not (stack.out / "histories.csv").exists()
+
+
+def _compose_v2() -> list[str] | None:
+    """A compose v2 command: $RAILVBI_COMPOSE_V2 (a path), else the docker compose plugin."""
+    import shutil
+
+    path = os.environ.get("RAILVBI_COMPOSE_V2")
+    if path:
+        return [path]
+    if shutil.which("docker"):
+        probe = subprocess.run(["docker", "compose", "version"], capture_output=True, timeout=30)
+        if probe.returncode == 0:
+            return ["docker", "compose"]
+    return None
+
+
+def test_the_secure_stack_is_valid_for_compose_v2(tmp_path):
+    """`config -q` of compose v2 accepts the secure stack (docker-compose.yml and the run
+    folder's compose.yml, the env file of `railvbi compose env`), and keeps the hardening."""
+    v2 = _compose_v2()
+    if v2 is None:
+        pytest.skip("no compose v2 (set RAILVBI_COMPOSE_V2=PATH or install the docker compose plugin)")
+    env_file = tmp_path / "env"
+    proc = subprocess.run(
+        [sys.executable, "-m", "railvbi.cli", "compose", "env", DEFAULT_SCENARIO]
+        + ["--out", str(tmp_path / "out"), "--dir", str(tmp_path / "run"), "-o", str(env_file)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    cmd = [*v2, "--env-file", str(env_file), "config"]
+    check = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert check.returncode == 0, check.stderr
+    merged = _yaml().safe_load(check.stdout)["services"]
+    assert set(merged) == {"router", "interface", "bridge", *(f"vehicle{k}" for k in range(4))}
+    for name, svc in merged.items():
+        assert svc["cap_drop"] == ["ALL"] and svc["read_only"] is True, name
+        assert svc["security_opt"] == ["no-new-privileges:true"] and svc["pids_limit"] == 256, name
