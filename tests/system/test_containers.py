@@ -594,6 +594,9 @@ def probe(image_tag: str, stack: Stack, name: str, args: list[str], mounts=()) -
         f"{stack.project}_run",
         "--entrypoint",
         "python3",
+        # as the run's user: the identities it holds belong to that user (as in the stack)
+        "--user",
+        f"{stack.env['RUN_UID']}:{stack.env['RUN_GID']}",
         "-e",
         "PYTHONPATH=/tests",
         *vols,
