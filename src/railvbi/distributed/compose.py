@@ -189,8 +189,10 @@ def compose_env(settings: RunSettings) -> dict[str, str]:
 
 
 IMAGE_USER = (1000, 1000)  # the image's user railvbi
-PIDS_LIMIT = 256  # processes and threads of a container (docker-compose.yml's pids_limit)
-BASE_MEMORY = 384 << 20  # [B] Python, numpy, scipy, zenoh: measured 150-200 MB per service
+# processes and threads of a container (docker-compose.yml's pids_limit); measured: 12-14
+PIDS_LIMIT = 256
+# [B] Python, numpy, scipy, zenoh, with a wide margin: measured 48-59 MiB per container (ICE3)
+BASE_MEMORY = 384 << 20
 
 
 def memory_limit(sc) -> int:
