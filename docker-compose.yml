@@ -49,10 +49,14 @@
 # VEHICLES (--expect-vehicles) and exits 2 naming both counts. Every variable and its default:
 # deploy/compose.env.example.
 #
-# Output files belong to the owner of ./out (the interface runs as that user; create ./out
-# before the run: if docker creates it, root owns it).
+# Output files belong to the owner of ./out: every container runs as that user (RUN_UID and
+# RUN_GID, never root; create ./out before the run: if docker creates it, root owns it and the
+# containers' user cannot write there).
 #
-# Networks: every service is on the internal network `run` (no route out of this machine). To
+# Networks: every service is on the internal network `run` (no route out of this machine). The
+# host has an address on it, so every local user can reach the containers, unless `railvbi
+# compose up` runs as root: it then rejects other users' connections to the network's subnet
+# with an iptables rule while the run lasts (docs/guide/security.md). To
 # reach the router from the host (a participant or `railvbi replay --republish` there), add
 # deploy/compose.router-port.yml (-f docker-compose.yml -f deploy/compose.router-port.yml).
 #
@@ -60,9 +64,27 @@
 # run, finalizes run.mcap and exits 130, well within stop_grace_period. The other services stop
 # on SIGTERM (or on the interface's abort).
 
+# Hardening of every container (docs/guide/containers.md): the user of the run (RUN_UID:RUN_GID,
+# the owner of ./out, never root: `railvbi compose env|up` sets it), no capabilities, no
+# privilege gain (setuid binaries do nothing), a read-only root file system with in-memory
+# /tmp and /run/railvbi, and memory and process limits (MEM_LIMIT from the scenario's size).
+x-hardening: &hardening
+  user: "${RUN_UID:-1000}:${RUN_GID:-1000}"
+  cap_drop:
+    - ALL
+  security_opt:
+    - no-new-privileges:true
+  read_only: true
+  tmpfs:
+    - /tmp:mode=1777,size=256m
+    - /run/railvbi:mode=1777,size=8m
+  pids_limit: 256  # a literal: compose v1 takes no variable here
+
 x-railvbi: &railvbi
+  <<: *hardening
   image: ${IMAGE:-railvbi:latest}
   restart: "no"
+  mem_limit: ${MEM_LIMIT:-1g}
   networks:
     - run
   # A name that no longer resolves (the router's, once it is gone) takes the resolver 2 x 5 s
@@ -77,11 +99,11 @@ x-railvbi: &railvbi
   # readable only by the user the service runs as.
   environment:
     RAILVBI_IDENTITY: /run/secrets/railvbi
-  tmpfs:
-    - /run/railvbi
 
 services:
   router:
+    <<: *hardening
+    mem_limit: 256m
     build:
       context: .
       args:
@@ -97,18 +119,24 @@ services:
       - "${LINK:-tls}/0.0.0.0:7447"
       - --config
       - /app/deploy/zenoh-router.json5
+      # the router's Zenoh lease follows the run's timeouts (as every service's does)
+      - --join-timeout
+      - "${JOIN_TIMEOUT:-60}"
+      - --step-timeout
+      - "${STEP_TIMEOUT:-10}"
     environment:
       RAILVBI_IDENTITY: /run/secrets/railvbi
-    tmpfs:
-      - /run/railvbi
     networks:
       - run
     healthcheck:
       test:
         - CMD
         - python
-        - -c
-        - import socket; socket.create_connection(('127.0.0.1', 7447), timeout=2).close()
+        - -m
+        - railvbi.distributed.router_gate
+        # asks the router's gate (loopback only) whether it still takes connections: fails on
+        # a saturated accept queue, a stuck router, or nothing listening
+        - "7447"
       interval: 1s
       timeout: 5s
       retries: 30
@@ -140,7 +168,6 @@ services:
       - /out
     environment:
       RAILVBI_IDENTITY: /run/secrets/railvbi
-      RAILVBI_RUN_AS_OWNER_OF: /out
     volumes:
       - ${SCENARIOS_DIR:-./scenarios}:/app/scenarios:ro
       - ${OUT_DIR:-./out}:/out

@@ -186,7 +186,8 @@ def test_every_run_service_is_a_client_of_the_router(compose):
         assert router.secure == secure
         for name in SERVICES:
             assert svcs[name]["environment"]["RAILVBI_IDENTITY"] == IDENTITY_MOUNT, name
-            assert svcs[name]["tmpfs"] == [IDENTITY.rsplit("/", 1)[0]], name
+            mounts = {t.split(":")[0] for t in svcs[name]["tmpfs"]}
+            assert mounts == {"/tmp", IDENTITY.rsplit("/", 1)[0]}, name
         for name in RUN_SERVICES:
             args = service_args(svcs[name])
             assert args.mode == "client", name
@@ -266,6 +267,7 @@ def test_secure_run_folder_gives_each_container_only_its_own_identity(tmp_path):
     )
     assert env["COMPOSE_FILE"] == f"{COMPOSE}:{run / 'compose.yml'}"
     assert (env["SECURE"], env["LINK"]) == (IDENTITY, "tls")
+    assert re.fullmatch(r"compose-[0-9a-f]{12}", env["RUN_ID"])  # every run its own
     assert run.stat().st_mode & 0o777 == 0o700
     certs = run / "certs"
     names = ["router", "interface", "bridge", *(f"vehicle{k}" for k in range(4))]
@@ -273,7 +275,7 @@ def test_secure_run_folder_gives_each_container_only_its_own_identity(tmp_path):
     assert not (certs / "ca-key.pem").exists()
     for name in names:
         ident = load_identity(certs / name)
-        assert (ident.name, ident.run_id) == (name, "compose")
+        assert ident.name == name and ident.run_id == env["RUN_ID"]
         assert (certs / name / "key.pem").stat().st_mode & 0o777 == 0o600
         assert (certs / name).stat().st_mode & 0o777 == 0o700
     assert check_jsonschema(run / "compose.yml").returncode == 0
@@ -360,8 +362,26 @@ def test_interface_stops_on_sigint_and_writes_to_the_out_mount(compose):
     assert grace and int(grace.group(1)) >= 10, iface["stop_grace_period"]
     assert service_args(iface).out == OUT
     assert f"./out:{OUT}" in iface["volumes"]
-    # the entrypoint runs the interface as the owner of the bind mount (the host user)
-    assert iface["environment"]["RAILVBI_RUN_AS_OWNER_OF"] == OUT
+    # every container runs as the owner of the bind mount (RUN_UID:RUN_GID), never root
+    assert iface["user"] == "1000:1000"  # (the default: the image's user)
+    assert (
+        load_compose({"RUN_UID": "4242", "RUN_GID": "4343"})["services"]["interface"]["user"]
+        == "4242:4343"
+    )
+
+
+def test_every_service_is_hardened(compose):
+    """No root, no capabilities, no privilege gain, a read-only root file system (tmpfs for
+    what is written), memory and pids limits, in every service (the router too)."""
+    for name in SERVICES:
+        svc = compose["services"][name]
+        assert svc["user"] == "1000:1000", name
+        assert svc["cap_drop"] == ["ALL"] and "cap_add" not in svc, name
+        assert svc["security_opt"] == ["no-new-privileges:true"], name
+        assert svc["read_only"] is True, name
+        assert svc["pids_limit"] == 256, name
+        assert re.fullmatch(r"\d+[mg]", str(svc["mem_limit"])), name
+        assert "privileged" not in svc, name
 
 
 def test_interface_depends_on_every_participant(compose):
@@ -430,7 +450,16 @@ def test_dockerfile_builds_a_small_railvbi_image_on_a_chosen_base():
     froms = [rest for word, rest in ins if word == "FROM"]
     assert froms == ["${BASE} AS deps", "${BASE}"]
     runs = " ".join(rest for word, rest in ins if word == "RUN")
-    assert "'pip', 'install', '--no-cache-dir'" in runs and "pip install --no-cache-dir" in runs
+    assert runs.count("pip install --no-cache-dir") == 2
+    # the dependencies: exactly the pinned wheels, each checked against its hash
+    assert "--no-deps --require-hashes -r /tmp/build/requirements.lock" in re.sub(r"\s+", " ", runs)
+    lock = (ROOT / "deploy" / "requirements.lock").read_text().splitlines()
+    pins = [line for line in lock if line and not line.startswith("#")]
+    assert pins and all(re.fullmatch(r"[a-z0-9-]+==\S+ --hash=sha256:[0-9a-f]{64}", p) for p in pins)
+    names = {p.split("==")[0] for p in pins}
+    assert {"numpy", "scipy", "eclipse-zenoh", "mcap", "setuptools", "wheel"} <= names
+    # not root: the image's user
+    assert [rest for word, rest in ins if word == "USER"] == ["1000:1000"]
     entry = [rest for word, rest in ins if word == "ENTRYPOINT"]
     assert entry and json.loads(entry[-1]) == ["/usr/local/bin/railvbi-entrypoint"]
     script = (ROOT / "deploy" / "entrypoint.sh").read_text()
@@ -681,3 +710,48 @@ def test_interface_stop_signal_finalizes_the_recording_within_the_grace_period(o
     assert mcap is not None and mcap.statistics.message_count > 0
     assert not (stack.out / "summary.json").exists()
     assert not (stack.out / "histories.csv").exists()
+
+
+def _compose_v2() -> list[str] | None:
+    """A compose v2 command: $RAILVBI_COMPOSE_V2 (a path), else the docker compose plugin."""
+    import shutil
+
+    path = os.environ.get("RAILVBI_COMPOSE_V2")
+    if path:
+        return [path]
+    if shutil.which("docker"):
+        probe = subprocess.run(["docker", "compose", "version"], capture_output=True, timeout=30)
+        if probe.returncode == 0:
+            return ["docker", "compose"]
+    return None
+
+
+def test_the_secure_stack_is_valid_for_compose_v2(tmp_path):
+    """`config` of compose v2 accepts the secure stack (docker-compose.yml and the run
+    folder's compose.yml, the env file of `railvbi compose env`), and keeps the hardening. Where
+    no v2 is installed (Debian bookworm has none), the same merge by docker-compose v1, with the
+    run folder's compose.yml checked against the compose-spec schema that v2 implements."""
+    v2 = _compose_v2() or ["docker-compose"]
+    env_file = tmp_path / "env"
+    proc = subprocess.run(
+        [sys.executable, "-m", "railvbi.cli", "compose", "env", DEFAULT_SCENARIO]
+        + ["--out", str(tmp_path / "out"), "--dir", str(tmp_path / "run"), "-o", str(env_file)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    cmd = [*v2, "--env-file", str(env_file), "config"]
+    check = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert check.returncode == 0, check.stderr
+    merged = _yaml().safe_load(check.stdout)["services"]
+    if v2 == ["docker-compose"]:  # v1 prints the service the secure stack disables too
+        assert merged.pop("vehicle")["profiles"] == ["open"]
+    assert set(merged) == {"router", "interface", "bridge", *(f"vehicle{k}" for k in range(4))}
+    if v2 == ["docker-compose"]:
+        spec = check_jsonschema(tmp_path / "run" / "compose.yml")
+        assert spec.returncode == 0, spec.stdout + spec.stderr
+    for name, svc in merged.items():
+        assert svc["cap_drop"] == ["ALL"] and svc["read_only"] is True, name
+        assert svc["security_opt"] == ["no-new-privileges:true"] and svc["pids_limit"] == 256, name

@@ -206,8 +206,8 @@ def inproc_in_image(image_tag: str, out: Path) -> bytes:
         "none",
         "--name",
         f"{SESSION}-inproc-{uuid.uuid4().hex[:4]}",
-        "-e",
-        "RAILVBI_RUN_AS_OWNER_OF=/out",
+        "--user",
+        f"{UNPRIVILEGED[0]}:{UNPRIVILEGED[1]}",
         "-v",
         f"{out}:/out",
         image_tag,
@@ -247,11 +247,29 @@ def test_image_builds_offline_from_debian_packages_and_a_wheelhouse(image):
     finally:
         docker("rm", "-f", name, check=False)
     assert len(top) == 1 and top[0].split()[1] == "1000" and "service router" in top[0], top
-    base_layers = json.loads(docker("image", "inspect", build["base"]).stdout)[0]["RootFS"]["Layers"]
     layers = json.loads(docker("image", "inspect", tag).stdout)[0]["RootFS"]["Layers"]
-    assert layers[: len(base_layers)] == base_layers
+    assert len(layers) == 1  # the file system, normalized into one reproducible layer
+    assert f"image: one reproducible layer {layers[0]}" in build["log"], build["log"]
     size = int(docker("image", "inspect", "--format", "{{.Size}}", tag).stdout)
     print(f"\nimage {tag}: built in {build['seconds']:.0f} s, {size / 1e6:.0f} MB")
+
+
+def test_a_second_offline_build_from_scratch_gives_the_same_layer(image):
+    """deploy/build_image.py --offline --no-cache again, from the same inputs (base image,
+    wheelhouse complete for deploy/requirements.lock, sources): nothing is downloaded (it
+    would fail: no index is reachable through PIP_INDEX_URL), and the image's layer digest is
+    the first build's (hash-based .pyc files, every file time SOURCE_DATE_EPOCH, sorted tar)."""
+    tag, build = image
+    second = f"{SESSION}-again:latest"
+    cmd = [sys.executable, str(ROOT / "deploy" / "build_image.py"), "--tag", second]
+    cmd += ["--base", build["base"], "--offline", "--no-cache"]
+    env = {**os.environ, "PIP_INDEX_URL": "http://127.0.0.1:9/simple", "PIP_RETRIES": "0"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1200, env=env)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert "complete (every pin of deploy/requirements.lock, hashes match): no download" in proc.stderr
+    first = json.loads(docker("image", "inspect", tag).stdout)[0]["RootFS"]["Layers"]
+    again = json.loads(docker("image", "inspect", second).stdout)[0]["RootFS"]["Layers"]
+    assert again == first
 
 
 # ---------------------------------------------------------------------------------------------
@@ -276,7 +294,9 @@ def test_compose_train_run_equals_inproc_bitwise_and_replay_verifies(image, tmp_
     assert len(set(re.findall(r"\[(vehicle\d)\] joined", proc.stderr))) == N_VEHICLES
     assert left_behind(project) == []
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["transport"] == "zenoh" and summary["run_id"] == "compose"
+    assert summary["transport"] == "zenoh"
+    assert re.fullmatch(r"compose-[0-9a-f]{12}", summary["run_id"])  # every run its own
+    assert f"run {summary['run_id']}:" in proc.stderr
     assert len(summary["participants"]) == N_VEHICLES + 1
     for name in ("histories.csv", "summary.json", "run.mcap"):
         st = (out / name).stat()
@@ -314,13 +334,15 @@ def test_compose_train_run_equals_inproc_bitwise_and_replay_verifies(image, tmp_
         assert "another numerical environment (" in host.stdout, host.stdout
 
 
-def test_interrupted_compose_up_exits_130_with_a_finalized_log(image, tmp_path):
-    """Ctrl-C (SIGINT) of `railvbi compose up` mid-run: the interface is told (SIGINT), aborts
-    the run and finalizes run.mcap; the launcher exits 130 and leaves nothing behind (no
-    container, network, or the run's identities); no histories.csv is written."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGHUP], ids=["SIGINT", "SIGHUP"])
+def test_interrupted_compose_up_exits_130_with_a_finalized_log(image, tmp_path, sig):
+    """Ctrl-C (SIGINT), or SIGHUP (the terminal closed), of `railvbi compose up` mid-run: the
+    interface is told (SIGINT), aborts the run and finalizes run.mcap; the launcher exits 130
+    and leaves nothing behind (no container, network, or the run's identities, which were
+    private to the user, mode 0700, while the run lasted); no histories.csv is written."""
     tag, _ = image
     out = tmp_path / "out"
-    project = f"{SESSION}-int"
+    project = f"{SESSION}-int-{sig.name.lower()}"
     cmd = [*CLI, "compose", "up", str(TRAIN), "--out", str(out), "--image", tag, "-p", project]
     proc = subprocess.Popen(
         cmd,
@@ -340,7 +362,9 @@ def test_interrupted_compose_up_exits_130_with_a_finalized_log(image, tmp_path):
                 break
             assert time.monotonic() < deadline, "".join(seen)
         time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)
+        folders = list(Path(tempfile.gettempdir()).glob(f"railvbi-compose-{project}-*"))
+        assert len(folders) == 1 and folders[0].stat().st_mode & 0o777 == 0o700, folders
+        proc.send_signal(sig)
         rest = proc.stderr.read()
         code = proc.wait(timeout=120)
     finally:
@@ -363,6 +387,119 @@ def test_interrupted_compose_up_exits_130_with_a_finalized_log(image, tmp_path):
     )
     assert s["end"]["kind"] == "abort" and "interrupted" in s["end"]["reason"]
     assert not (out / "histories.csv").exists()
+
+
+def test_every_container_runs_unprivileged_with_limits(image, tmp_path):
+    """Every container of the secure stack, inspected while the run steps: the user of the
+    run (the output folder's owner, not root, uid and gid both), no effective or bounding
+    capability, no-new-privileges, a read-only root file system (writes to / fail, /tmp and
+    /run/railvbi are tmpfs), and memory and pids limits (the run containers' memory from the
+    scenario: MEM_LIMIT)."""
+    tag, _ = image
+    out = tmp_path / "out"
+    stack = make_stack(tag, "hard", out, long_train(tmp_path / "sc"))
+    try:
+        stack.up()
+        wait_for_steps(out / "run.mcap", 20, 180)
+        states = [c for c in stack.containers() if c.running]
+        assert {c.service for c in states} >= {"router", "interface", "bridge", "vehicle0"}, states
+        inspected = json.loads(docker("inspect", *[c.id for c in states]).stdout)
+        mem = {c: int(stack.env["MEM_LIMIT"].rstrip("m")) << 20 for c in ("interface", "bridge")}
+        for c, info in zip(states, inspected, strict=True):
+            host = info["HostConfig"]
+            assert info["Config"]["User"] == f"{UNPRIVILEGED[0]}:{UNPRIVILEGED[1]}", c.name
+            assert host["CapDrop"] == ["ALL"] and not host["CapAdd"], (c.name, host["CapDrop"])
+            assert "no-new-privileges:true" in host["SecurityOpt"], c.name
+            assert host["ReadonlyRootfs"] is True, c.name
+            assert set(host["Tmpfs"]) == {"/tmp", "/run/railvbi"}, c.name
+            assert host["PidsLimit"] == 256 and host["Memory"] > 0, c.name
+            if c.service in mem:
+                assert host["Memory"] == mem[c.service], c.name
+            status = docker("exec", c.id, "cat", "/proc/1/status").stdout
+            fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+            assert fields["Uid"].split()[:2] == [str(UNPRIVILEGED[0])] * 2, (c.name, fields["Uid"])
+            assert fields["Gid"].split()[0] == str(UNPRIVILEGED[1]), c.name
+            for cap in ("CapEff", "CapPrm", "CapBnd"):
+                assert int(fields[cap], 16) == 0, (c.name, cap, fields[cap])
+            assert fields["NoNewPrivs"].strip() == "1", c.name
+            write = docker("exec", c.id, "sh", "-c", "touch /app/x", check=False)
+            assert write.returncode != 0 and "Read-only" in write.stderr, (c.name, write)
+    finally:
+        stack.down()
+    assert left_behind(stack.project) == []
+
+
+NOBODY = 65534
+
+
+def _connect_as(uid: int, host: str, port: int) -> str:
+    """ "connected", or why not, for a TCP connection from a process of user ``uid``."""
+    python = "/usr/bin/python3" if Path("/usr/bin/python3").exists() else sys.executable
+    code = (
+        "import socket, sys\n"
+        "try:\n"
+        f"    socket.create_connection(({host!r}, {port}), timeout=3).close(); print('connected')\n"
+        "except OSError as exc:\n"
+        "    print(f'blocked: {exc}')\n"
+    )
+    proc = subprocess.run(
+        ["setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups", python, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    return (proc.stdout + proc.stderr).strip()
+
+
+def test_unprivileged_host_users_cannot_reach_the_run_network(image, tmp_path):
+    """`railvbi compose up --insecure` (the open stack: the router takes anyone) as root: while
+    the run lasts, a host process of uid 65534 cannot connect to the router's container
+    address (the OUTPUT rule the stack installs), root can; when the run ends, the rules are
+    gone."""
+    if os.geteuid() != 0 or shutil.which("iptables") is None:
+        pytest.skip("needs root and iptables (the firewall rule of the run network)")
+    tag, _ = image
+    out = tmp_path / "out"
+    out.mkdir()
+    os.chown(out, *UNPRIVILEGED)
+    project = f"{SESSION}-iso"
+    scenario = long_train(tmp_path / "sc")
+    cmd = [*CLI, "compose", "up", str(scenario), "--out", str(out), "--image", tag, "-p", project]
+    proc = subprocess.Popen(
+        [*cmd, "--insecure"],
+        cwd=ROOT,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    seen: list[str] = []
+    try:
+        deadline = time.monotonic() + 180
+        for line in proc.stderr:
+            seen.append(line)
+            if "participants joined" in line:
+                break
+            assert time.monotonic() < deadline, "".join(seen)
+        assert any("closed to this host's users other than root" in x for x in seen), "".join(seen)
+        router = Stack(project, {}, [ROOT / "docker-compose.yml"], command=["true"]).service("router")
+        info = json.loads(docker("inspect", router[0].id).stdout)[0]
+        ip = next(iter(info["NetworkSettings"]["Networks"].values()))["IPAddress"]
+        nobody = _connect_as(NOBODY, ip, 7447)
+        root = _connect_as(0, ip, 7447)
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stderr.read()
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+    print(f"\nuid {NOBODY}: {nobody}; uid 0: {root}")
+    assert nobody.startswith("blocked"), nobody
+    assert root == "connected", root
+    rules = subprocess.run(["iptables", "-S", "OUTPUT"], capture_output=True, text=True).stdout
+    assert f"railvbi-{project}" not in rules, rules
+    assert left_behind(project) == [], "".join(seen) + rest
 
 
 def _plain_compose(project: str, env_file: Path, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -457,6 +594,9 @@ def probe(image_tag: str, stack: Stack, name: str, args: list[str], mounts=()) -
         f"{stack.project}_run",
         "--entrypoint",
         "python3",
+        # as the run's user: the identities it holds belong to that user (as in the stack)
+        "--user",
+        f"{stack.env['RUN_UID']}:{stack.env['RUN_GID']}",
         "-e",
         "PYTHONPATH=/tests",
         *vols,
@@ -650,6 +790,35 @@ def test_fault_across_containers_stops_everyone_naming_the_lost_participant(imag
     print(
         f"\n{fault}: lost {lost} at step {min(steps)}; exits 1 after [s]: {times}; {done} complete steps"
     )
+
+
+def test_a_30_s_pause_within_a_60_s_step_timeout_is_survived(image, tmp_path):
+    """`docker pause` of a vehicle container for 30 s mid-run with --step-timeout 60 (Zenoh's
+    own 10 s lease aborted such a run after 10.6 s, blaming the router): the sessions' lease
+    follows the timeouts, the run goes on after `docker unpause` and finishes, exit 0,
+    histories.csv written."""
+    tag, _ = image
+    out = tmp_path / "out"
+    stack = make_stack(tag, "pause30", out, long_train(tmp_path / "sc"), step_timeout=60.0)
+    try:
+        stack.up(timeout=180)
+        wait_for_steps(out / "run.mcap", 150, 180)
+        victim = vehicle_services(stack)[2]
+        docker("pause", victim.id)
+        try:
+            time.sleep(30.0)
+            iface = stack.service("interface")[0]
+            assert iface.running, stack.logs(iface)  # nobody gave up during the pause
+        finally:
+            docker("unpause", victim.id)
+        states = stack.wait_exited(["interface"], timeout=600)
+        iface = next(c for c in states if c.service == "interface")
+        assert not iface.running and iface.exit_code == 0, stack.logs(iface)[-3000:]
+    finally:
+        stack.down()
+    assert left_behind(stack.project) == []
+    assert (out / "histories.csv").stat().st_size > 0
+    assert json.loads((out / "summary.json").read_text())["steps"] > 150
 
 
 def test_container_benchmark_quick_mode_runs(image, tmp_path):

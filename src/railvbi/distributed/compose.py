@@ -128,11 +128,25 @@ class RunSettings:
 
     scenario: Path
     out: Path
-    run_id: str = "compose"
+    run_id: str = ""  # "": a new random one (new_run_id), so that no two runs share one
     join_timeout: float = 60.0
     step_timeout: float = 10.0
     image: str = DEFAULT_IMAGE
     secure: bool = True  # False: the open stack (--insecure)
+
+
+def new_run_id() -> str:
+    """A random run id for a compose run (48 bits): the identities of two runs never mix."""
+    import secrets
+
+    return f"compose-{secrets.token_hex(6)}"
+
+
+def with_run_id(settings: RunSettings) -> RunSettings:
+    """``settings`` with a new random run id if it has none."""
+    import dataclasses
+
+    return settings if settings.run_id else dataclasses.replace(settings, run_id=new_run_id())
 
 
 def compose_env(settings: RunSettings) -> dict[str, str]:
@@ -142,6 +156,7 @@ def compose_env(settings: RunSettings) -> dict[str, str]:
     that folder come along). Raises ScenarioError for a bad scenario, ComposeError for bad
     settings.
     """
+    settings = with_run_id(settings)
     path = Path(settings.scenario)
     if not path.is_file():
         raise ComposeError(f"{path}: no such scenario file")
@@ -158,6 +173,7 @@ def compose_env(settings: RunSettings) -> dict[str, str]:
             f"--image {settings.image!r}: not an image reference (NAME[:TAG] with a lowercase "
             "name, e.g. railvbi:latest)"
         )
+    uid, gid = run_user(Path(settings.out))
     return {
         "SCENARIO": f"{CONTAINER_SCENARIOS}/{path.name}",
         "SCENARIOS_DIR": str(path.resolve().parent),
@@ -170,11 +186,62 @@ def compose_env(settings: RunSettings) -> dict[str, str]:
         # the services' --secure (empty: none) and the scheme of the router's endpoint
         "SECURE": IDENTITY if settings.secure else "",
         "LINK": "tls" if settings.secure else "tcp",
+        # hardening: every container runs as this user (no root, no capabilities), with these
+        # limits (docs/guide/containers.md)
+        "RUN_UID": str(uid),
+        "RUN_GID": str(gid),
+        "MEM_LIMIT": f"{memory_limit(sc) >> 20}m",
     }
+
+
+IMAGE_USER = (1000, 1000)  # the image's user railvbi
+# processes and threads of a container (docker-compose.yml's pids_limit); measured: 12-14
+PIDS_LIMIT = 256
+# [B] Python, numpy, scipy, zenoh, with a wide margin: measured 48-59 MiB per container (ICE3)
+BASE_MEMORY = 384 << 20
+
+
+def memory_limit(sc) -> int:
+    """Memory limit [B] of a run container: twice the run's estimated peak (the interface and
+    the bridge hold the bridge's matrices) plus the interpreter's base, at least 512 MiB."""
+    from railvbi.analysis.work import estimate_work
+
+    est = estimate_work(sc).memory_bytes
+    return max(512 << 20, int(2 * est) + BASE_MEMORY)
+
+
+def run_user(out: Path) -> tuple[int, int]:
+    """The user every container runs as: the owner of the output folder (its files are then
+    theirs), else this user; never root (then the image's user, uid 1000)."""
+    try:
+        st = out.stat()
+        uid, gid = st.st_uid, st.st_gid
+    except OSError:
+        uid, gid = os.getuid(), os.getgid()
+    if uid == 0:
+        return IMAGE_USER
+    return uid, gid
 
 
 # ---------------------------------------------------------------------------------------------
 # the files of a run: identities and compose files
+
+
+def prepare_out(out: Path, uid: int, gid: int) -> None:
+    """Make the output folder, and let the containers' user (never root) write there: a
+    folder that root made (this process runs as root) is given to ``uid``:``gid``."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        st = out.stat()
+        if os.geteuid() == 0 and st.st_uid == 0 and uid != 0:
+            os.chown(out, uid, gid)
+            print(
+                f"railvbi compose: {out} belonged to root: given to uid {uid} (the containers' user)",
+                file=sys.stderr,
+                flush=True,
+            )
+    except OSError as exc:
+        raise ComposeError(f"--out {out}: {exc}") from None
 
 
 def _is_run_folder(folder: Path) -> bool:
@@ -194,7 +261,9 @@ def prepare_run(
     ``compose.yml`` (:func:`secure_compose_text`). Written beside it and moved into place:
     nothing half written. Insecure: no files, deploy/compose.insecure.yml.
     """
+    settings = with_run_id(settings)
     env = compose_env(settings)
+    prepare_out(Path(env["OUT_DIR"]), int(env["RUN_UID"]), int(env["RUN_GID"]))
     base = Path(compose_file).resolve()
     if not base.is_file():
         raise ComposeError(
@@ -241,6 +310,10 @@ def _write_run_folder(folder: Path, settings: RunSettings, base: Path) -> Path:
             max_message_size=session_limit(sc),
         )
         (certs / "ca-key.pem").unlink()
+        if os.geteuid() == 0:  # the containers' user must read its own identity (0600 files)
+            uid, gid = run_user(Path(settings.out))
+            for path in [certs, *certs.rglob("*")]:
+                os.chown(path, uid, gid)
         external = {f"vehicle{k}" for k in sc.external_slots}  # identities, not services
         vehicles = [n for n in names if n.startswith("vehicle") and n not in external]
         text = secure_compose_text(folder, base, vehicles)
@@ -499,6 +572,79 @@ class Stack:
             docker("network", "rm", *nets, check=False)
 
 
+class HostFirewall:
+    """Keep the host's unprivileged users off a run network (Linux, root, iptables).
+
+    Docker gives the host an address on every bridge network, ``internal`` ones too, so any
+    local user can connect to the containers (measured: uid 65534 received 71 run messages of
+    the open stack in 3 s). :meth:`close_network` inserts, for the network's subnets, a rule
+    in the host's OUTPUT chain that rejects connections from every user but root
+    (``-m owner ! --uid-owner 0 -j REJECT``); :meth:`remove` deletes the rules again (the
+    stack calls it however the run ends; a SIGKILL leaves them: ``iptables -S OUTPUT | grep
+    railvbi`` lists them). Without root or iptables nothing is installed and ``reason`` says
+    why (docs/guide/security.md: who can reach the run network then).
+    """
+
+    def __init__(self, project: str):
+        self.comment = f"railvbi-{project}"[:256]
+        self.rules: list[list[str]] = []
+        self.reason = ""
+
+    def close_network(self, network: str) -> bool:
+        if os.geteuid() != 0:
+            self.reason = "not root: no firewall rule for the run network"
+            return False
+        if shutil.which("iptables") is None:
+            self.reason = "no iptables on this host: no firewall rule for the run network"
+            return False
+        info = docker("network", "inspect", network, check=False)
+        try:
+            subnets = [
+                c["Subnet"]
+                for c in json.loads(info.stdout)[0]["IPAM"]["Config"]
+                if ":" not in c.get("Subnet", ":")
+            ]
+        except (ValueError, IndexError, KeyError, TypeError):
+            subnets = []
+        if not subnets:
+            self.reason = f"network {network}: no IPv4 subnet found"
+            return False
+        for subnet in subnets:
+            match = ["OUTPUT", "-d", subnet, "-m", "owner", "!", "--uid-owner", "0"]
+            match += ["-m", "comment", "--comment", self.comment]
+            # TCP refused at once (a reset), anything else with an ICMP error
+            for rule in (
+                [*match, "-j", "REJECT"],
+                [*match[:3], "-p", "tcp", *match[3:], "-j", "REJECT", "--reject-with", "tcp-reset"],
+            ):
+                proc = subprocess.run(["iptables", "-I", *rule], capture_output=True, text=True)
+                if proc.returncode != 0:
+                    self.reason = f"iptables: {proc.stderr.strip()}"
+                    self.remove()
+                    return False
+                self.rules.append(rule)
+        return True
+
+    def remove(self) -> None:
+        for rule in self.rules:
+            subprocess.run(["iptables", "-D", *rule], capture_output=True)
+        self.rules.clear()
+
+
+def run_network(stack: Stack) -> str | None:
+    """The name of the stack's run network (``<project>_run``), if it exists."""
+    nets = docker(
+        "network",
+        "ls",
+        "--format",
+        "{{.Name}}",
+        "--filter",
+        f"label=com.docker.compose.project={stack.project}",
+        check=False,
+    ).stdout.split()
+    return next((n for n in nets if n.endswith("_run")), None)
+
+
 def run_status(states: list[ContainerState]) -> tuple[int, str]:
     """The run's exit status from the final container states, and a line saying why.
 
@@ -533,10 +679,12 @@ def run_stack(
 
     Up (detached), the logs of every container followed on ``stream`` (stderr), wait for the
     interface, then up to step timeout + 5 s for the others, then down (however it ends).
-    Ctrl-C (or SIGTERM) sends SIGINT to the interface (it aborts the run and finalizes
-    run.mcap) and returns 130.
+    Ctrl-C (or SIGTERM, or SIGHUP: the terminal closed) sends SIGINT to the interface (it
+    aborts the run and finalizes run.mcap) and returns 130; the stack is taken down and the
+    run's identities are removed on every exit but SIGKILL.
     """
     log = log or (lambda text: print(f"railvbi compose: {text}", file=sys.stderr, flush=True))
+    settings = with_run_id(settings)
     compose_env(settings)  # bad settings or scenario: refused before anything is written
     if not build and not image_exists(settings.image):
         raise ComposeError(
@@ -545,26 +693,47 @@ def run_stack(
         )
     project = project or f"railvbi-{uuid.uuid4().hex[:8]}"
     run_dir = None
-    if settings.secure:  # the run's identities: private to this user, removed after the run
-        import tempfile
-
-        run_dir = Path(tempfile.mkdtemp(prefix=f"railvbi-compose-{project}-"))
+    # SIGTERM and SIGHUP (the terminal closed) behave like Ctrl-C from here on: the stack is
+    # taken down and the identities removed however the run is ended, but by SIGKILL
+    previous = _interrupt_on(STOP_SIGNALS)
     try:
+        if settings.secure:  # the run's identities: private to this user, removed after the run
+            import tempfile
+
+            # mode 0700 (mkdtemp): even a SIGKILL, which skips the clean-up, leaves nothing
+            # that another user can read
+            run_dir = Path(tempfile.mkdtemp(prefix=f"railvbi-compose-{project}-"))
         env, files = prepare_run(settings, run_dir, compose_file)
         return _run(settings, project, env, files, build, log, stream)
     finally:
         if run_dir is not None:
             shutil.rmtree(run_dir, ignore_errors=True)
+        _restore(previous)
+
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
+def _interrupt_on(signals) -> dict:
+    """``signals`` raise KeyboardInterrupt in the main thread (as Ctrl-C does); returns the
+    previous handlers (none off the main thread, where handlers cannot be set)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, signal.default_int_handler) for sig in signals}
+
+
+def _restore(previous: dict) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
 
 
 def _run(settings: RunSettings, project: str, env: dict, files: list[Path], build, log, stream) -> int:
     stack = Stack(project, env, files)
     out = Path(env["OUT_DIR"])
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ComposeError(f"--out {out}: {exc}") from None
-    log(f"project {project}: {env['VEHICLES']} vehicle containers for {settings.scenario}")
+    log(
+        f"project {project}, run {env['RUN_ID']}: {env['VEHICLES']} vehicle containers for "
+        f"{settings.scenario}"
+    )
     if settings.secure:
         log(
             "secure stack: mutual TLS to the router and its access control, the run's own "
@@ -578,9 +747,18 @@ def _run(settings: RunSettings, project: str, env: dict, files: list[Path], buil
         )
     follower = None
     interrupted = False
-    on_main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, signal.default_int_handler) if on_main else None
+    firewall = HostFirewall(project)
     try:
+        # the network first, closed to the host's other users before any container starts
+        stack.run("up", "--no-start", "--build" if build else "--no-build")
+        net = run_network(stack)
+        if net is not None and firewall.close_network(net):
+            log(f"run network {net}: closed to this host's users other than root (iptables)")
+        else:
+            log(
+                f"warning: {firewall.reason or 'no run network found'}; every local user of "
+                "this host can connect to the containers"
+            )
         stack.up(build=build)
         follower = subprocess.Popen(
             stack.command("logs", "--follow", "--no-color"),
@@ -615,8 +793,7 @@ def _run(settings: RunSettings, project: str, env: dict, files: list[Path], buil
         log(f"exit status {status}; results in {out}")
         return status
     finally:
-        if on_main:  # SIGTERM behaved like Ctrl-C while the stack was up
-            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+        firewall.remove()
         if follower is not None and follower.poll() is None:
             follower.send_signal(signal.SIGTERM)
             try:
