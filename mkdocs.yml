@@ -68,6 +68,7 @@ nav:
       - Trains: guide/trains.md
       - Damping: guide/damping.md
       - Speed sweeps: guide/sweeps.md
+      - The EN dynamic check: guide/en1991.md
       - Results: guide/results.md
       - Wheel–rail contact: guide/contact.md
       - 3D: guide/3d.md

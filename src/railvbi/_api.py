@@ -167,6 +167,7 @@ def run(
     else:
         result = run_scenario(sc, solver)
     result = dataclasses.replace(result, scenario=sc, warnings=[*result.warnings, *kept])
+    result.summary["warnings"] = list(result.warnings)  # kept in summary.json
     if out is not None:
         write_results(out, result, scenario=sc)
     return result

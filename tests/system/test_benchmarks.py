@@ -32,6 +32,7 @@ CASES = {
     "bench_setup.py": "rebuilt/kept",
     "bench_hosts.py": "run/floor",
     "bench_large_matrices.py": "peak memory / dense K",
+    "bench_timestep.py": "step/fast - 1",
 }
 # shared modules, and the container benchmark (run by tests/system/test_containers.py, which
 # builds the image it needs)

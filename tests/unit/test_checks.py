@@ -167,9 +167,11 @@ def rules(path, *overrides) -> dict[str, str]:
 @pytest.mark.parametrize("name", sorted(p.name for p in SCENARIOS.glob("*.toml")))
 def test_the_examples_raise_no_plausibility_warning(name):
     """The example scenarios as shipped (and shortened to 0.25 s, as the tests run them) are
-    plausible: no finding."""
-    assert rules(SCENARIOS / name) == {}
-    assert rules(SCENARIOS / name, "run.duration=0.25") == {}
+    plausible: no finding but their dt of 1 ms, coarser than the time step rule (their files say
+    so; tests/verification/test_timestep.py checks the rule, steel-composite-15m.toml uses it)."""
+    allowed = {"dt-rule"}
+    assert set(rules(SCENARIOS / name)) <= allowed
+    assert set(rules(SCENARIOS / name, "run.duration=0.25")) <= allowed
 
 
 def test_speed_that_looks_like_kmh_is_warned():
@@ -321,7 +323,7 @@ def test_findings_of_a_train_preset_name_the_train_table():
     """With a [train] preset the vehicles come from the preset: a train starting on the deck is
     reported at train.position, and the presets themselves raise no finding."""
     base = {
-        "run": {"dt": 0.001, "speed": 83.0},
+        "run": {"speed": 83.0},  # run.dt chosen by the time step rule
         "bridge": {"spans": [20.0], "EI": 1e10, "mass": 1.5e4},
     }
     for preset in ("HSLM-A1", "HSLM-A10", "ICE3"):

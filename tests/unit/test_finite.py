@@ -41,15 +41,16 @@ def no_results(tmp_path) -> bool:
     )
 
 
-def test_newmark_with_wheel_masses_stops_with_exit_1_naming_the_cause(tmp_path, capsys):
-    """The ICE3 train with integrator = "newmark" used to diverge to 1e17 N and exit 0: it stops
-    (exit 1) when a contact force passes 100 x the largest static one, naming the force, the step
-    and Newmark with wheel masses as the likely cause; no result files."""
+def test_newmark_with_wheel_masses_is_refused_before_it_runs(tmp_path, capsys):
+    """The ICE3 train with integrator = "newmark" used to diverge to 1e17 N and exit 0, then
+    stopped (exit 1) when a contact force passed 100 x the largest static one: it is refused
+    before any step (exit 2, one line naming run.integrator, the wheels and generalized-alpha);
+    no result files. (The library still steps it: the next test.)"""
     status, err = outcome(capsys, tmp_path, ICE3, "run.integrator=newmark")
-    assert status == 1, err
+    assert status == 2, err
     line = err.strip().splitlines()[-1]
-    assert line.startswith("railvbi: run failed: ") and "step " in line
-    assert ".contact" in line and "force" in line and "newmark" in line and "generalized-alpha" in line
+    assert line.startswith("railvbi: error: ") and "run.integrator" in line
+    assert "wheels" in line and "newmark" in line and "generalized-alpha" in line
     assert no_results(tmp_path)
 
 

@@ -94,14 +94,15 @@ def test_stale_files_of_an_earlier_run_are_removed_by_a_run_that_succeeds(tmp_pa
 
 
 def test_a_failed_run_leaves_the_earlier_results_untouched(tmp_path):
-    """A run that fails (bad input, exit 2; or diverges, exit 1) removes nothing and writes nothing."""
+    """A run that fails (bad input, exit 2; or refused: Newmark with a wheel mass, exit 2)
+    removes nothing and writes nothing."""
     out = tmp_path / "o"
     assert run(tmp_path, out) == 0
     (out / "deck.png").write_text("plot of the first run")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert main(["run", str(YANG), "--out", str(out), "--set", "run.dt=-1"]) == 2
     unstable = ["--set", "run.integrator=newmark", "--set", "vehicles.0.wheel_mass=1800.0"]
-    assert main(["run", str(YANG), "--out", str(out), *unstable]) == 1
+    assert main(["run", str(YANG), "--out", str(out), *unstable]) == 2
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 

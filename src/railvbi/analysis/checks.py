@@ -8,6 +8,8 @@ Before stepping (:func:`preflight`, one call for ``railvbi run`` in process or o
   is built). A run whose estimate does not fit (memory beyond what the machine has available, or
   longer than :attr:`Limits.max_seconds`) is refused with the estimate in the message
   (:class:`WorkRefused`, exit 2) unless the caller insists (``--force``); a long one is warned of.
+- :func:`check_integrator`: an integrator unstable with the model is refused
+  (:class:`UnstableIntegrator`, exit 2).
 - :func:`plausibility`: :class:`Finding` s for values that are legal but probably not what was
   meant (docs/guide/checks.md lists every rule and its threshold). They are printed as
   ``warning:`` lines; in strict mode the first one is an error (:class:`Implausible`, exit 2).
@@ -30,7 +32,37 @@ from railvbi.analysis.work import (
     check_work,
     estimate_work,
 )
+from railvbi.errors import InputError
 from railvbi.scenario.model import Scenario
+
+
+class UnstableIntegrator(InputError):
+    """An integrator that is unstable with the scenario's model, refused before any step. Exit 2."""
+
+
+def massive_contacts(sc: Scenario) -> list[int]:
+    """The vehicles whose contacts carry a mass (wheels or wheelsets)."""
+    return [
+        k
+        for k, v in enumerate(sc.vehicles)
+        if v["kind"] in ("car2d", "car3d") or (v["kind"] == "sprung_mass" and v["wheel_mass"] > 0)
+    ]
+
+
+def check_integrator(sc: Scenario) -> None:
+    """Refuse (:class:`UnstableIntegrator`) ``run.integrator = "newmark"`` with contacts that
+    carry a mass: Newmark with the equilibrium at the step end lets the contact force of a wheel
+    mass on a constraint grow without bound (docs/theory/index.md, Time integration;
+    tests/verification/test_integrator_choice.py). The default, generalized-alpha, is stable."""
+    massive = massive_contacts(sc)
+    if sc.run["integrator"] == "newmark" and massive:
+        k = massive[0]
+        what = sc.vehicles[k]["kind"]
+        raise UnstableIntegrator(
+            f'{sc.path}: run.integrator: "newmark" is unstable with contacts that carry a mass '
+            f"(the wheels of vehicle {k}, a {what}): the contact forces grow without bound; use "
+            '"generalized-alpha" (--set run.integrator=generalized-alpha)'
+        )
 
 
 def preflight(
@@ -50,6 +82,7 @@ def preflight(
     """
     limits = limits or DEFAULT_LIMITS
     warn = warn or (lambda text: None)
+    check_integrator(sc)
     findings = plausibility(sc)
     if strict and findings:
         more = f" (and {len(findings) - 1} more)" if len(findings) > 1 else ""

@@ -11,11 +11,12 @@ import numpy as np
 from railvbi.analysis.history import allocate_history, history_columns
 from railvbi.analysis.reports import make_summary, modal_reports
 from railvbi.analysis.results import RunResult
-from railvbi.analysis.run import build_simulation, unchecked
+from railvbi.analysis.run import build_simulation, drop_deck, unchecked
 from railvbi.analysis.state_guard import ModelError, StateDiverged, StateGuard, numerics, value_hint
 from railvbi.fast import interaction
 from railvbi.fast.interaction import LoopTimes, check_applicable, pack_arguments, require_compiled
 from railvbi.fast.moving_forces import FastEngineError
+from railvbi.scenario.model import is_deck_label
 
 
 def run(
@@ -52,18 +53,20 @@ def run(
 
     fp = numerics if guard else unchecked
     t_setup = time.perf_counter()
+    added = summary and not any(is_deck_label(m.label) for m in sc.monitors)
+    run_sc = sc.with_deck() if added else sc  # the deck points: for the EN verdict, not histories
     with fp(model_error):
         train = sc.build_train()
         n_steps = sc.n_steps(train)
         model = bridge_model if bridge_model is not None else sc.build_bridge()
-        sim = build_simulation(sc, train, n_steps, model)
+        sim = build_simulation(run_sc, train, n_steps, model)
         static = sim.initialize()
         modal = modal_reports(sc, model) if summary else None  # refused here, not after the run
-        cols = history_columns(train, sc.monitors, sc.monitor_components)
+        cols = history_columns(train, run_sc.monitors, sc.monitor_components)
         data = allocate_history(n_steps + 1, len(cols))
         t_tables = time.perf_counter()
         args = pack_arguments(sim, train, n_steps, data, static)
-        _check_layout(cols, train, [m.label for m in sc.monitors])
+        _check_layout(cols, train, [m.label for m in run_sc.monitors])
     t_jit = time.perf_counter()
     if compiled:
         interaction.load_compiled(args)
@@ -81,7 +84,9 @@ def run(
         StateGuard(sc, cols, static).check_rows(0, data)
     times = LoopTimes(t_tables - t_setup, t_jit - t_tables, t_loop - t_jit, wall)
     if summary:
-        info = make_summary(cols, data, sc, "llm", n_steps, wall, t_loop - t_setup, modal=modal)
+        info = make_summary(cols, data, run_sc, "llm", n_steps, wall, t_loop - t_setup, modal=modal)
+        if added:
+            cols, data = drop_deck(cols, data)
     else:
         max_abs = np.max(np.abs(data), axis=0)
         info = {

@@ -149,6 +149,18 @@ def plausibility(sc: Scenario) -> list[Finding]:
                 f"m/s? ({v:g} km/h = {v / 3.6:.4g} m/s)",
             )
         )
+    out += _dt_rule(sc)
+    d = b.get("damping") or {}
+    if "delta_zeta" in d.get("statement", "") and any(v["kind"] != "moving_force" for v in sc.vehicles):
+        out.append(
+            Finding(
+                "delta-zeta-interaction",
+                "bridge.damping.delta_zeta",
+                "the additional damping of EN 1991-2 eq. 6.13 stands in for the vehicle-bridge "
+                "interaction of moving-force models; with vehicles that have DOFs it counts that "
+                "damping twice: delta_zeta = false",
+            )
+        )
     el = _track_element_length(sc)
     if travel > el:
         out.append(
@@ -289,6 +301,35 @@ def plausibility(sc: Scenario) -> list[Finding]:
                 )
             )
     return out
+
+
+def _dt_rule(sc: Scenario) -> list[Finding]:
+    """The ``dt-rule`` rule: a given ``run.dt`` coarser than the time step rule
+    (:mod:`railvbi.scenario.timestep`) is kept and warned of."""
+    if sc.run.get("dt_rule") is not None:  # chosen by the rule
+        return []
+    from railvbi.analysis.work import bridge_size
+    from railvbi.scenario.timestep import MAX_RULE_DOFS, time_step_rule
+
+    if bridge_size(sc)[0] > MAX_RULE_DOFS:  # the work guard speaks first; no eigen-solve here
+        return []
+    try:
+        with np.errstate(all="raise"):
+            rule = time_step_rule(sc)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+        return []  # the model checks report what cannot be computed
+    dt = sc.run["dt"]
+    if dt <= rule.dt * (1.0 + 1e-9):
+        return []
+    return [
+        Finding(
+            "dt-rule",
+            "run.dt",
+            f"{dt:g} s is coarser than the time step rule's {rule.dt:.3g} s ({rule.governing} "
+            f"frequency {rule.governing_hz:.4g} Hz): the peak deck accelerations may be off by "
+            "more than 0.5% (1 ms gave 1.3% on a 15 m span); leave run.dt out to have it chosen",
+        )
+    ]
 
 
 def _vehicle_frequencies(sc: Scenario, train) -> list[Finding]:

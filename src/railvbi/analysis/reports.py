@@ -6,6 +6,7 @@ import numpy as np
 
 from railvbi._version import __version__
 from railvbi.scenario.model import Scenario
+from railvbi.scenario.timestep import bridge_vertical_frequencies
 
 SAFETY_LIMITS = {"QP": 0.8, "dPP": 0.6}  # EN 14363 / UIC 518: Q/P <= 0.8, dP/P <= 0.6
 
@@ -115,24 +116,6 @@ def damping_report(sc: Scenario, model=None) -> dict:
     }
 
 
-def bridge_vertical_frequencies(sc: Scenario, model=None, n: int = 3) -> tuple[float, ...]:
-    """The ``n`` lowest vertical natural frequencies of the scenario's bridge [Hz] (3D bridges:
-    the modes typed vertical at the deck by ``railvbi.bridge.frame3d.describe_modes``)."""
-    model = model if model is not None else sc.build_bridge()
-    if sc.is_3d:
-        from railvbi.bridge.frame3d import describe_modes
-
-        modes = describe_modes(model, max(4 * n, 12))
-        vert = [f for f, kind in modes if kind.startswith("vertical")]
-        f = vert[:n] if len(vert) >= n else [f for f, _ in modes][:n]
-        return tuple(float(x) for x in f)
-    from railvbi.bridge.beam import ModalBeam, natural_frequencies
-
-    if isinstance(model, ModalBeam):
-        return tuple(float(x) for x in (model.omega / (2 * np.pi))[:n])
-    return tuple(float(x) for x in natural_frequencies(model.M, model.K, n))
-
-
 def en1991_report(sc: Scenario, model=None) -> dict:
     """summary.json ``en1991``: the bridge's lowest vertical frequencies, the EN acceleration
     cut-off max(30 Hz, 1.5 f1, f3), the track form and its deck acceleration limit."""
@@ -171,8 +154,16 @@ def make_summary(
     """summary.json content; ``max_abs`` maps every history column but t to max |value|;
     ``damping`` states the bridge damping and the ratio of every mode used (``damping_report``).
     ``modal``: ``modal_reports`` already made (else made here from ``bridge_model``)."""
+    from railvbi.analysis.verdict import run_criteria
+    from railvbi.standards.criteria import to_json, verdict
+
     modal = modal if modal is not None else modal_reports(sc, bridge_model)
-    max_abs = {c: float(np.max(np.abs(data[:, i]))) for i, c in enumerate(cols) if c != "t"}
+    max_abs = {
+        c: float(np.max(np.abs(data[:, i])))
+        for i, c in enumerate(cols)
+        if c != "t" and "@deck:" not in c
+    }
+    criteria = run_criteria(cols, data, sc, modal["en1991"]["acceleration_cutoff_hz"])
     return {
         "railvbi_version": __version__,
         "scenario": sc.path,
@@ -181,6 +172,7 @@ def make_summary(
         "integrator": sc.run["integrator"],
         "steps": n_steps,
         "dt": sc.run["dt"],
+        "dt_rule": dt_statement(sc),
         "duration_s": n_steps * sc.run["dt"],
         "speed": sc.run["speed"],
         "wall_time_s": wall,
@@ -192,7 +184,34 @@ def make_summary(
         "en1991": modal["en1991"],
         "static_contact_forces": _static_forces(sc),
         "contact": contact_summary(cols, data, sc),
+        "criteria": to_json(criteria),
+        "verdict": verdict(criteria),
+        "warnings": [],
     }
+
+
+def dt_statement(sc: Scenario) -> dict:
+    """summary.json ``dt_rule``: how ``run.dt`` was set: chosen by the time step rule
+    (:mod:`railvbi.scenario.timestep`, with its statement), or given (with the rule's step
+    beside it, where it can be computed)."""
+    chosen = sc.run.get("dt_rule")
+    if chosen is not None:
+        return dict(chosen)
+    from railvbi.analysis.work import bridge_size
+    from railvbi.scenario.timestep import MAX_RULE_DOFS, time_step_rule
+
+    out: dict = {"dt": sc.run["dt"], "source": "given"}
+    if bridge_size(sc)[0] > MAX_RULE_DOFS:
+        return out
+    try:
+        with np.errstate(all="raise"):
+            rule = time_step_rule(sc)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+        return out
+    out["rule_dt"] = rule.dt
+    out["statement"] = rule.statement
+    out["coarser_than_rule"] = bool(sc.run["dt"] > rule.dt * (1.0 + 1e-9))
+    return out
 
 
 def _static_forces(sc: Scenario) -> dict:

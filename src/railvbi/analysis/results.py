@@ -222,3 +222,16 @@ def _write_into(out: Path, tmp: Path, result: RunResult, extra_files, scenario, 
             (out / name).unlink(missing_ok=True)
     for name in [*written, "summary.json"]:
         os.replace(tmp / name, out / name)
+
+
+def without_deck(result: RunResult) -> RunResult:
+    """``result`` without the columns of the deck points (``bridge.*@deck:<x>``: the deck-wide
+    envelope's, not histories)."""
+    keep = [i for i, c in enumerate(result.columns) if "@deck:" not in c]
+    if len(keep) == len(result.columns):
+        return result
+    import dataclasses
+
+    return dataclasses.replace(
+        result, columns=[result.columns[i] for i in keep], data=result.data[:, keep]
+    )

@@ -28,7 +28,7 @@ from railvbi.analysis.reports import make_summary, modal_reports
 from railvbi.analysis.results import RunResult
 from railvbi.errors import InputError
 from railvbi.interface.coordinator import Simulation
-from railvbi.scenario.model import Scenario
+from railvbi.scenario.model import Scenario, is_deck_label
 
 
 @contextlib.contextmanager
@@ -80,6 +80,8 @@ def run_scenario(
 
     solver = solver or sc.solver
     step = 0
+    added = not any(is_deck_label(m.label) for m in sc.monitors)
+    run_sc = sc.with_deck() if added else sc  # the deck points: for the EN verdict, not histories
     model_error = model_error_of(sc)
 
     def step_error(problem: str) -> Exception:
@@ -95,11 +97,11 @@ def run_scenario(
         train = sc.build_train()
         n_steps = sc.n_steps(train)
         t_setup = time.perf_counter()
-        sim = build_simulation(sc, train, n_steps)
+        sim = build_simulation(run_sc, train, n_steps)
         static = sim.initialize()
         modal = modal_reports(sc, sim.bridge.model)  # a bridge without modes: refused here
         stepper, obj = make_stepper(sim, solver, sc)
-        cols = history_columns(train, sc.monitors, sc.monitor_components)
+        cols = history_columns(train, run_sc.monitors, sc.monitor_components)
         data = allocate_history(n_steps + 1, len(cols))
         history = HistoryRecorder(sim, data)
         history.record(0)
@@ -121,7 +123,9 @@ def run_scenario(
         wall = time.perf_counter() - t0
         fill_wheel_columns(cols, data, train)
         cols, data = add_contact_columns(cols, data, train, sc.contact)
-    summary = make_summary(cols, data, sc, solver, n_steps, wall, setup_s, modal=modal)
+    summary = make_summary(cols, data, run_sc, solver, n_steps, wall, setup_s, modal=modal)
+    if added:
+        cols, data = drop_deck(cols, data)
     if solver == "iterative":
         it = np.array(obj.iterations)
         summary["iterations"] = {
@@ -133,6 +137,12 @@ def run_scenario(
     if solver == "coupled":
         summary["factorizations"] = obj.n_factorizations
     return RunResult(cols, data, summary, {"simulation": sim})
+
+
+def drop_deck(cols: list[str], data):
+    """The columns and rows without the deck points' (``bridge.*@deck:<x>``)."""
+    keep = [i for i, c in enumerate(cols) if "@deck:" not in c]
+    return [cols[i] for i in keep], data[:, keep]
 
 
 def build_simulation(sc: Scenario, train, n_steps: int, bridge_model=None) -> Simulation:

@@ -112,11 +112,18 @@ def run(args) -> int:
         verb = "applies" if len(given) == 1 else "apply"
         raise InputError(f"{', '.join(given)} {verb} only with --transport zenoh")
     check_output_dir(args.out)
-    preflight(sc, force=args.force, strict=args.strict, warn=print_warning, out_dir=args.out)
+    kept: list[str] = []
+
+    def warn(text: str) -> None:  # printed, and kept in summary.json
+        kept.append(text)
+        print_warning(text)
+
+    preflight(sc, force=args.force, strict=args.strict, warn=warn, out_dir=args.out)
     if args.engine == "fast":
         result = fast_run.run(sc)
     else:
         result = run_scenario(sc, solver, Progress(f"{Path(args.scenario).name} ({solver})"))
+    result.summary["warnings"] = kept
     write_results(args.out, result, scenario=sc)
     _finished(args.out, result.summary)
     return 0
@@ -136,7 +143,14 @@ def _finished(out, s: dict) -> None:
     if not s:
         sys.stderr.write(f"railvbi: run finished; results in {out}\n")
         return
+    verdict = ""
+    deck = next((c for c in s.get("criteria", []) if c["id"] == "deck_acceleration"), None)
+    if deck is not None and deck["value"] is not None:
+        verdict = (
+            f"; EN deck acceleration {deck['value']:.4g} m/s^2 (limit {deck['limit']:g}, at x = "
+            f"{deck['governing']['x_m']:g} m): {deck['check']}"
+        )
     sys.stderr.write(
         f"railvbi: {s['steps']} steps in {s['wall_time_s']:.2f} s "
-        f"({s['time_per_step_us']:.0f} us/step); results in {out}\n"
+        f"({s['time_per_step_us']:.0f} us/step){verdict}; results in {out}\n"
     )

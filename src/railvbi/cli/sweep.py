@@ -83,6 +83,12 @@ def run(args) -> int:
         raise KeyboardInterrupt
 
     old = signal.signal(signal.SIGTERM, _term)
+    printed: set[str] = set()
+
+    def warn(text: str) -> None:
+        printed.add(text)
+        print_warning(text)
+
     try:
         result = run_sweep(
             args.scenario,
@@ -99,12 +105,13 @@ def run(args) -> int:
             analysis_timeout=args.analysis_timeout,
             force=args.force,
             strict=args.strict,
-            warn=print_warning,
+            warn=warn,
         )
     finally:
         signal.signal(signal.SIGTERM, old)
     for w in result.meta["warnings"]:
-        print(f"railvbi: warning: {w}", file=sys.stderr)
+        if w not in printed:  # (the checks' warnings were printed as they came)
+            print(f"railvbi: warning: {w}", file=sys.stderr)
     fails = sum(r["az_check"] == "fail" for r in result.rows)
     if sys.stderr.isatty():
         sys.stderr.write(

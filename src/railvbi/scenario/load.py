@@ -283,8 +283,28 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
 
     contact = _validate_contact(raw.get("contact", {}), vehicles, run, file)
     sc = Scenario(file, raw, run, bridge, tuple(vehicles), irr, tuple(mons), base_dir, (), contact)
+    run["dt_rule"] = None
+    if run["dt"] is None:  # chosen by the rule (scenario/timestep.py), stated in summary.json
+        run["dt_rule"] = _chosen_dt(sc)
+        run["dt"] = run["dt_rule"]["dt"]
     _check_buildable(sc)
     return sc
+
+
+def _chosen_dt(sc: Scenario) -> dict:
+    """The time step rule of ``sc`` (``run.dt`` left out) as summary.json states it."""
+    from railvbi.scenario.timestep import time_step_rule
+
+    try:
+        with np.errstate(all="raise"):
+            rule = time_step_rule(sc)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        raise ScenarioError(
+            sc.path,
+            "run.dt",
+            f"cannot be chosen: the bridge's frequencies cannot be computed ({exc}); give run.dt",
+        ) from None
+    return {**rule.to_json(), "source": "rule"}
 
 
 def _validate_contact(table, vehicles: list[dict], run: dict, file: str) -> dict:

@@ -22,6 +22,15 @@ from railvbi.vehicle.models import (
 )
 from railvbi.vehicle.train import Train, TrainVehicle
 
+DECK_POINTS_PER_SPAN = 40  # deck-wide envelope: at least this many intervals per span
+DECK_POINT_SPACING = 0.5  # [m]: and at most this far apart
+MAX_DECK_POINTS = 4000  # in all (more spans: fewer per span)
+
+
+def is_deck_label(label: str) -> bool:
+    """Whether a monitor label is one of :attr:`Scenario.deck_points` (not a history monitor)."""
+    return label.startswith("deck:")
+
 
 @dataclass(frozen=True)
 class Monitor:
@@ -78,6 +87,36 @@ class Scenario:
     def monitor_components(self) -> tuple[str, ...]:
         """Deck displacement components recorded at the monitors: z, and y on 3D bridges."""
         return ("z", "y") if self.is_3d else ("z",)
+
+    @property
+    def deck_points(self) -> tuple[Monitor, ...]:
+        """The points of the deck-wide envelope (labels ``deck:<x>``): on each span (a 3D bridge
+        without spans: over its length) every L / n, n = max(DECK_POINTS_PER_SPAN,
+        ceil(L / DECK_POINT_SPACING)), supports left out, at most MAX_DECK_POINTS in all
+        (docs/guide/en1991.md). Between two
+        points the peak of the third mode sin(3 pi x / L) is missed by at most
+        1 - cos(3 pi / (2 n)) = 0.7%; the points are read through the element shape functions,
+        so they do not depend on the mesh (an element per span of 20 gives the modes up to the
+        cut-off)."""
+        spans = self.bridge.get("spans") if not self.is_3d else None
+        spans = list(spans) if spans else [self.bridge_length]
+        out: list[Monitor] = []
+        start = 0.0
+        budget = max(1, MAX_DECK_POINTS // len(spans))  # (100 000 spans, a 1e30 m span)
+        for L in spans:
+            fine = L / DECK_POINT_SPACING - 1e-9
+            n = min(budget, max(DECK_POINTS_PER_SPAN, math.ceil(fine) if fine < budget else budget))
+            for k in range(1, n):
+                x = start + L * k / n
+                out.append(Monitor(x, f"deck:{x:.6g}"))
+            start += L
+        return tuple(out)
+
+    def with_deck(self) -> Scenario:
+        """This scenario with the deck points after its monitors (for the envelopes)."""
+        import dataclasses
+
+        return dataclasses.replace(self, monitors=self.monitors + self.deck_points)
 
     def digest(self) -> str:
         """SHA-256 of the canonical JSON of the effective scenario (identifies a run's inputs)."""

@@ -146,7 +146,7 @@ def validate_table(table, spec: dict[str, Field], prefix: str, file: str) -> dic
 
 
 RUN = {
-    "dt": Field("float", gt=0.0),
+    "dt": Field("float", None, gt=0.0),  # None: chosen by the rule of scenario/timestep.py
     "speed": Field("float", gt=0.0),
     "solver": Field("str", "llm", choices=SOLVERS),
     "duration": Field("float", None, gt=0.0),

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from railvbi.scenario.model import Scenario
+from railvbi.scenario.model import Scenario, is_deck_label
 from railvbi.standards import en1991
 from railvbi.sweeps.engines import Response
 from railvbi.sweeps.grid import KMH, Analysis, Context, resolved_model
@@ -24,15 +24,28 @@ def envelope(ctx: Context, analysis: Analysis, sc: Scenario, r: Response) -> dic
         "steps": int(r.t.size - 1),
     }
     static = ctx.static[analysis.train]
+    u_peak = np.max(np.abs(r.u), axis=0)
+    a_peak = np.max(np.abs(a_f), axis=0)
     for i, m in enumerate(sc.monitors):
-        u_max = float(np.max(np.abs(r.u[:, i])))
+        if is_deck_label(m.label):
+            continue
+        u_max = float(u_peak[i])
         row[f"uz_max@{m.label}"] = u_max
         row[f"az_max@{m.label}"] = float(np.max(np.abs(r.a[:, i])))
-        row[f"az_filt_max@{m.label}"] = float(np.max(np.abs(a_f[:, i])))
+        row[f"az_filt_max@{m.label}"] = float(a_peak[i])
         row[f"uz_stat@{m.label}"] = static[i]
         row[f"enhancement@{m.label}"] = u_max / static[i] if static[i] > 0 else None
-    peak = max(row[f"az_filt_max@{m.label}"] for m in sc.monitors)
+    # the deck-wide envelope: every monitor and deck point (Scenario.deck_points)
+    i_a = int(np.argmax(a_peak))
+    i_u = int(np.argmax(u_peak))
+    peak = float(a_peak[i_a])
+    u_stat = float(max(static))
     row["az_filt_max"] = peak
+    row["az_filt_max_x"] = sc.monitors[i_a].x
+    row["uz_max"] = float(u_peak[i_u])
+    row["uz_max_x"] = sc.monitors[i_u].x
+    row["uz_stat"] = u_stat
+    row["enhancement"] = float(u_peak[i_u]) / u_stat if u_stat > 0 else None
     row["az_limit"] = ctx.limit
     row["az_margin"] = ctx.limit - peak
     row["az_check"] = "pass" if peak <= ctx.limit else "fail"
@@ -50,7 +63,7 @@ def envelope(ctx: Context, analysis: Analysis, sc: Scenario, r: Response) -> dic
 
 def bridge_frequencies(sc: Scenario, n: int = 3) -> tuple[float, ...]:
     """The ``n`` lowest vertical natural frequencies of the scenario's bridge [Hz]."""
-    from railvbi.analysis.reports import bridge_vertical_frequencies
+    from railvbi.scenario.timestep import bridge_vertical_frequencies
 
     return bridge_vertical_frequencies(sc, None, n)
 

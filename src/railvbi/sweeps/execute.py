@@ -39,14 +39,15 @@ from railvbi.sweeps.output import table_columns, write_atomic, write_table
 def run_analysis(ctx: Context, analysis: Analysis) -> dict:
     """Run one analysis with the context's engine; returns {"key", "row", "wall_s"}."""
     t0 = time.perf_counter()
-    sc = analysis_scenario(ctx, analysis)
+    sc = analysis_scenario(ctx, analysis).with_deck()  # the envelope is deck-wide
     response = ENGINES[ctx.engine](sc)
     row = envelope(ctx, analysis, sc, response)
+    row["dt"] = sc.run["dt"]
     if ctx.histories is not None and response.result is not None:
-        from railvbi.analysis.results import write_results
+        from railvbi.analysis.results import without_deck, write_results
 
         folder = Path(ctx.histories) / f"{analysis.train}@{speed_label(analysis.speed_kmh)}kmh"
-        write_results(folder, response.result)
+        write_results(folder, without_deck(response.result))
     return {"key": analysis.key, "row": row, "wall_s": time.perf_counter() - t0}
 
 
@@ -146,7 +147,7 @@ def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> Non
     """The checks of a run (:func:`railvbi.analysis.checks.preflight`) on each train's slowest and
     fastest analysis; each warning once. The fast engine is checked for plausibility only (the
     work estimate is the step engine's)."""
-    from railvbi.analysis.checks import preflight
+    from railvbi.analysis.checks import check_integrator, preflight
     from railvbi.analysis.plausibility import Implausible, plausibility
     from railvbi.analysis.work import DEFAULT_LIMITS, WorkRefused, estimate_work
 
@@ -161,6 +162,7 @@ def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> Non
     for t in trains:
         for v in sorted({min(speeds), max(speeds)}):
             sc = analysis_scenario(ctx0, Analysis(0, t, v))
+            check_integrator(sc)
             x0 = min(float(tv.contact_x0.min()) for tv in sc.build_train().vehicles)
             if not x0 < sc.bridge_length:  # the run lasts until the last axle has left the bridge
                 raise SweepError(
@@ -262,14 +264,21 @@ def run_sweep(
     ctx0 = Context(base.raw, base.path, str(base.base_dir), model, (), 0.0, 0.0, {})
     # every train must build on this scenario (model offered, HSLM-B span): fail before running
     firsts = {t: analysis_scenario(ctx0, Analysis(0, t, speeds[0])) for t in trains}
-    _preflight(ctx0, trains, speeds, engine, force=force, strict=strict, warn=warn)
+    kept: list[str] = []  # every warning of the sweep goes to envelopes.json and the report
+
+    def keep(text: str) -> None:
+        kept.append(text)
+        if warn is not None:
+            warn(text)
+
+    _preflight(ctx0, trains, speeds, engine, force=force, strict=strict, warn=keep)
     from railvbi.analysis.state_guard import modes_error, numerics
 
     with numerics(modes_error(base)):  # the bridge's modes and the static companion: before any analysis
         freqs = bridge_frequencies(base, 3)
         cutoff = en1991.acceleration_cutoff(freqs)
         check_resolution(base, speeds, cutoff)
-        static = {t: static_envelope(sc) for t, sc in firsts.items()}
+        static = {t: static_envelope(sc.with_deck()) for t, sc in firsts.items()}
     track_form = base.bridge.get("track_form", "ballasted")
     limit = en1991.DECK_ACCELERATION_LIMITS[track_form]
     spec = definition(base, overrides, trains, model, speeds, engine)
@@ -346,9 +355,23 @@ def run_sweep(
         )
         for t in trains
     }
-    warnings = [w for t in trains for w in sweep_warnings(t, res_by_train[t], speeds)]
+    warnings = kept + [w for t in trains for w in sweep_warnings(t, res_by_train[t], speeds)]
+    from railvbi.analysis.reports import dt_statement
+    from railvbi.standards.criteria import to_json
+
+    criteria = sweep_criteria(rows, limit, track_form)
     meta = {
         **spec,
+        "date_utc": _now_utc(),
+        "criteria": to_json(criteria),
+        "verdict": criteria[0].check,
+        "inputs": _inputs(base),
+        "dt": base.run["dt"],
+        "dt_rule": dt_statement(base),
+        "deck_envelope": (
+            f"every monitor and {len(base.deck_points)} deck points (Scenario.deck_points: at "
+            "least 40 intervals per span, at most 0.5 m apart)"
+        ),
         "frequencies_hz": list(freqs),
         "acceleration_cutoff_hz": cutoff,
         "filter": en1991.FILTER_STATEMENT,
@@ -371,6 +394,45 @@ def run_sweep(
 
         write_report(out, rows, meta)
     return result
+
+
+def _now_utc() -> str:
+    import datetime
+
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+
+
+def _inputs(sc: Scenario) -> dict:
+    """The bridge's inputs that the report states (span, EI, mass, mesh, track form)."""
+    keys = ("kind", "spans", "EI", "mass", "elements_per_span", "modal_modes", "track_form")
+    return {k: sc.bridge[k] for k in keys if k in sc.bridge}
+
+
+def sweep_criteria(rows: list[dict], limit: float, track_form: str) -> list:
+    """The criteria of a sweep (standards.criteria): the deck acceleration at its governing
+    analysis (the largest deck-wide filtered peak: train, speed, position)."""
+    from railvbi.analysis.verdict import DECK_SOURCE
+    from railvbi.standards.criteria import Criterion
+
+    gov = max(rows, key=lambda r: r["az_filt_max"])
+    n_fail = sum(r["az_check"] == "fail" for r in rows)
+    return [
+        Criterion(
+            "deck_acceleration",
+            f"peak vertical deck acceleration ({track_form.replace('_', ' ')} track)",
+            float(gov["az_filt_max"]),
+            limit,
+            "m/s^2",
+            "EN 1990 A2.4.4.2.1(4)P",
+            DECK_SOURCE,
+            governing={
+                "train": gov["train"],
+                "speed_kmh": gov["speed_kmh"],
+                "x_m": gov["az_filt_max_x"],
+            },
+            reason=f"{n_fail} of {len(rows)} analyses fail; EN-filtered, deck-wide maximum",
+        )
+    ]
 
 
 def _fields_after_raw(sc: Scenario) -> tuple:

@@ -168,7 +168,98 @@ def write_report(out: Path, rows: list[dict], meta: dict) -> list[Path]:
     for name, data in images:
         written.append(_atomic_bytes(plots / name, data))
     written.append(_atomic_bytes(out / "report.html", _html(rows, meta, images).encode()))
+    written.append(_atomic_bytes(out / "report.pdf", _pdf(rows, meta)))
     return written
+
+
+UNITS = (  # column name prefix -> unit (every column of the table has one)
+    ("uz_", "m"),
+    ("az_limit", "m/s²"),
+    ("az_margin", "m/s²"),
+    ("az_check", "-"),
+    ("az_filt_max_x", "m"),
+    ("uz_max_x", "m"),
+    ("az_", "m/s²"),
+    ("enhancement", "-"),
+    ("speed_kmh", "km/h"),
+    ("speed_m_s", "m/s"),
+    ("steps", "-"),
+    ("dt", "s"),
+    ("carbody_az_max", "m/s²"),
+    ("comfort", "-"),
+    ("wheel_", "-"),
+    ("train", "-"),
+    ("model", "-"),
+)
+
+
+def unit(column: str) -> str:
+    """The unit of a table column (``-``: dimensionless or text)."""
+    return next((u for prefix, u in UNITS if column.startswith(prefix)), "-")
+
+
+def verdict_lines(rows: list[dict], meta: dict) -> list[str]:
+    """The report's statement in lines of text: the governing case of each criterion, the
+    inputs, damping, dt and its rule, engine, version, date, and the warnings."""
+    lines = [f"Verdict: {meta.get('verdict', 'not assessed')}"]
+    for c in meta.get("criteria", []):
+        g = c["governing"]
+        where = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in g.items())
+        value = "not assessed" if c["value"] is None else f"{c['value']:.4g} {c['unit']}"
+        limit = "" if c["limit"] is None else f" (limit {c['limit']:g} {c['unit']}, {c['check']})"
+        lines.append(f"{c['title']}: {value}{limit}; governing: {where}; {c['clause']}; {c['reason']}")
+    gov_e = max(rows, key=lambda r: r.get("enhancement") or 0.0)
+    lines.append(
+        f"largest dynamic enhancement uz_max / uz_stat (deck-wide): {gov_e.get('enhancement') or 0:.4g} "
+        f"({gov_e['train']} at {gov_e['speed_kmh']:g} km/h, uz_max at x = {gov_e['uz_max_x']:g} m)"
+    )
+    inp = meta.get("inputs", {})
+    lines.append("inputs: " + ", ".join(f"{k} = {v}" for k, v in inp.items()))
+    lines.append(f"damping: {meta['damping']}")
+    rule = meta.get("dt_rule", {})
+    lines.append(
+        f"dt = {meta.get('dt', 0):g} s ({rule.get('source', 'given')}); "
+        f"rule: {rule.get('statement', '')}"
+    )
+    lines.append(f"deck envelope: {meta.get('deck_envelope', '')}")
+    lines.append(
+        f"engine: {meta['engine']}; railvbi {meta['railvbi_version']}; date (UTC): "
+        f"{meta.get('date_utc', '')}; scenario sha256 {meta['scenario_sha256'][:16]}"
+    )
+    for w in meta.get("warnings", []):
+        lines.append(f"warning: {w}")
+    return lines
+
+
+def _pdf(rows: list[dict], meta: dict) -> bytes:
+    """report.pdf (matplotlib's PDF backend): a page of the statement (verdict_lines), then the
+    plots."""
+    import textwrap
+
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    buf = io.BytesIO()
+    with PdfPages(buf, metadata={"Title": f"railvbi sweep {Path(meta['scenario']).name}"}) as pdf:
+        lines: list[str] = [f"Dynamic analysis: {Path(meta['scenario']).name}", ""]
+        for text in verdict_lines(rows, meta):
+            lines += textwrap.wrap(text, 110, subsequent_indent="    ")
+        for start in range(0, len(lines), 60):
+            fig = Figure(figsize=(8.27, 11.69))
+            fig.text(
+                0.06,
+                0.96,
+                "\n".join(lines[start : start + 60]),
+                va="top",
+                family="monospace",
+                fontsize=7,
+            )
+            pdf.savefig(fig)
+        for label in meta["monitors"]:
+            pdf.savefig(monitor_figure(rows, meta, label))
+        fig2 = vehicles_figure(rows, meta)
+        if fig2 is not None:
+            pdf.savefig(fig2)
+    return buf.getvalue()
 
 
 def _html(rows: list[dict], meta: dict, images) -> str:
@@ -205,6 +296,9 @@ def _html(rows: list[dict], meta: dict, images) -> str:
         f"<li>analyses failing the deck acceleration check: {len(fails)} of {len(rows)}</li>",
         "</ul>",
     ]
+    parts.append("<h2>Verdict</h2><ul>")
+    parts += [f"<li>{esc(line)}</li>" for line in verdict_lines(rows, meta)]
+    parts.append("</ul>")
     if meta.get("warnings"):
         parts.append("<h2>Warnings</h2><ul>")
         parts += [f"<li class='warn'>{esc(w)}</li>" for w in meta["warnings"]]
@@ -215,7 +309,11 @@ def _html(rows: list[dict], meta: dict, images) -> str:
         parts.append(
             f"<p><img alt='{esc(name)}' src='data:image/png;base64,{b64}' style='max-width:100%'></p>"
         )
-    parts.append("<h2>Table</h2><table><tr>" + "".join(f"<th>{esc(c)}</th>" for c in cols) + "</tr>")
+    parts.append(
+        "<h2>Table</h2><table><tr>"
+        + "".join(f"<th>{esc(c)} [{esc(unit(c))}]</th>" for c in cols)
+        + "</tr>"
+    )
     for r in rows:
         cls = " class='fail'" if r.get("az_check") == "fail" else ""
         parts.append(f"<tr{cls}>" + "".join(f"<td>{cell(r.get(c))}</td>" for c in cols) + "</tr>")

@@ -1,0 +1,160 @@
+"""Converged answers by default (issue 24 item 1): ``run.dt`` left out is chosen by the time step
+rule (80 steps per period of the EN cut-off max(30 Hz, 1.5 f1, f3), 20 per axle passing and
+contact period); at that step the step engine and the exact modal engine (``--engine fast``)
+agree to 0.5% on the filtered peak deck acceleration on 10, 15 and 40 m spans; the 15 m
+steel-composite case whose verdict dt = 1 ms flipped fails as its converged value does; a given
+dt coarser than the rule is warned of (refused with --strict); Newmark with wheel masses is
+refused before any step."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+from railvbi.analysis.checks import UnstableIntegrator, check_integrator
+from railvbi.analysis.plausibility import plausibility
+from railvbi.cli import main
+from railvbi.scenario.load import load_scenario, validate
+from railvbi.scenario.timestep import time_step_rule
+from railvbi.standards import en1991
+from railvbi.sweeps.engines import fast_engine, step_engine
+
+STEEL15 = SCENARIOS / "steel-composite-15m.toml"
+
+# span [m]: (mass [kg/m], EI [N m^2], EN bridge type) of the three spans of the acceptance
+SPANS = {
+    10: (1.2e4, 4.86e9, "reinforced_concrete"),
+    15: (1.0e4, 6.0e9, "steel_composite"),
+    40: (2.0e4, 1.867e11, "prestressed_concrete"),
+}
+
+
+def beam(L: int, speed_kmh: float, train: str, dt: float | None = None):
+    m, EI, kind = SPANS[L]
+    run = {"speed": speed_kmh / 3.6, "integrator": "newmark"}
+    if dt is not None:
+        run["dt"] = dt
+    return validate(
+        {
+            "run": run,
+            "bridge": {
+                "kind": "beam",
+                "spans": [float(L)],
+                "EI": EI,
+                "mass": m,
+                "elements_per_span": 20,
+                "damping": {"kind": "en1991", "bridge_type": kind, "delta_zeta": True},
+            },
+            "train": {"preset": train, "model": "moving_force"},
+        }
+    )
+
+
+def filtered_peak(sc, r) -> float:
+    fc = time_step_rule(sc).cutoff_hz
+    return float(np.abs(en1991.filter_acceleration(r.a, sc.run["dt"], fc)).max())
+
+
+def test_rule_on_the_15m_span_matches_the_hand_calculation():
+    """f1 = pi / (2 L^2) sqrt(EI / m) = 5.4077 Hz, f3 = 9 f1 = 48.67 Hz (the FE beam: 48.671 Hz)
+    is the EN cut-off; 1 / (80 f3) = 0.2567 ms, rounded down to two digits: 0.25 ms. The axle
+    passing frequency of HSLM-A3 (2 m) at 220 km/h, 30.6 Hz, needs only 1.6 ms."""
+    sc = load_scenario(STEEL15)
+    f1 = math.pi / (2 * 15.0**2) * math.sqrt(6.0e9 / 1.0e4)
+    assert f1 == pytest.approx(5.4077, abs=1e-4)
+    rule = sc.run["dt_rule"]
+    assert rule["governing"] == "cut-off" and rule["source"] == "rule"
+    assert rule["cutoff_hz"] == pytest.approx(9 * f1, rel=2e-3)
+    assert sc.run["dt"] == pytest.approx(0.25e-3, rel=1e-12)
+    assert 1.0 / (80 * rule["cutoff_hz"]) == pytest.approx(0.2568e-3, rel=1e-3)
+    assert "80 steps per period of the EN cut-off" in rule["statement"]
+
+
+def test_axle_passing_frequency_governs_a_stiff_short_span_at_high_speed():
+    """A 40 m span at 420 km/h: the cut-off is 30 Hz (dt 0.41 ms) but the axle passing
+    frequency of HSLM-A1 (d = 2 m) is 58.3 Hz: 1 / (20 x 58.3) = 0.857 ms, so the cut-off
+    still governs; at 1500 km/h (a stress case) the axles pass at 208 Hz and govern: 0.24 ms."""
+    sc = beam(40, 420, "HSLM-A1")
+    assert sc.run["dt_rule"]["governing"] == "cut-off"
+    assert sc.run["dt"] == pytest.approx(0.41e-3, rel=1e-12)
+    rule = time_step_rule(sc, speed=1500 / 3.6)
+    assert rule.governing == "axle passing"
+    assert rule.governing_hz == pytest.approx(1500 / 3.6 / 2.0, rel=1e-12)
+    assert rule.dt == pytest.approx(0.00024, rel=1e-12)
+
+
+def test_hslm_a3_at_220_kmh_fails_at_the_chosen_step_as_converged():
+    """The issue's case: at dt = 1 ms the step engine gives 3.481 m/s^2, a pass against 3.5;
+    at the chosen step (0.25 ms) 3.517, a fail, within 0.5% of the exact modal engine's 3.527
+    (at dt -> 0 the step engine tends to it: 3.507 at 0.5 ms)."""
+    sc = load_scenario(STEEL15)
+    step = filtered_peak(sc, step_engine(sc))
+    fast = filtered_peak(sc, fast_engine(sc))
+    assert step > 3.5 and fast > 3.5
+    assert step == pytest.approx(3.52, abs=0.01)
+    assert abs(step - fast) / fast < 0.005
+    coarse = load_scenario(STEEL15, ["run.dt=0.001"])
+    assert filtered_peak(coarse, step_engine(coarse)) < 3.5  # the verdict dt = 1 ms gave
+
+
+CASES = [  # span, train, speed [km/h]: the governing speed of each train family (0.5 ms fast sweep)
+    (10, "HSLM-A1", 320),
+    (10, "HSLM-A6", 410),
+    (15, "HSLM-A3", 220),
+    (15, "HSLM-A8", 420),
+    (40, "HSLM-A4", 230),
+    (40, "HSLM-A9", 420),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("L,train,speed", CASES, ids=[f"{c[0]}m-{c[1]}-{c[2]}" for c in CASES])
+def test_step_and_fast_engines_agree_to_half_a_percent_at_the_chosen_step(L, train, speed):
+    """At the chosen step the step engine's filtered peak deck acceleration is within 0.5% of the
+    exact modal engine's (the worst of 30 governing cases was 0.23%: benchmarks/bench_timestep.py);
+    at 40 steps per cut-off period (twice the step) it was up to 0.68%."""
+    sc = beam(L, speed, train)
+    step = filtered_peak(sc, step_engine(sc))
+    fast = filtered_peak(sc, fast_engine(sc))
+    assert abs(step - fast) / fast < 0.005, (step, fast)
+
+
+def test_a_given_step_coarser_than_the_rule_is_warned_of_and_refused_with_strict(tmp_path, capsys):
+    """dt = 1 ms on the 15 m span: kept, one warning naming the rule's step; --strict refuses it
+    (exit 2, one line); dt at the rule: no warning."""
+    coarse = load_scenario(STEEL15, ["run.dt=0.001"])
+    found = [f for f in plausibility(coarse) if f.rule == "dt-rule"]
+    assert len(found) == 1 and "0.00025 s" in found[0].message and found[0].key == "run.dt"
+    fine = load_scenario(STEEL15, ["run.dt=0.00025"])
+    assert not [f for f in plausibility(fine) if f.rule == "dt-rule"]
+    status = main(
+        ["run", str(STEEL15), "--out", str(tmp_path / "o"), "--set", "run.dt=0.001", "--strict"]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1 and "run.dt" in err[0] and "[--strict]" in err[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_newmark_with_wheel_masses_is_refused_before_any_analysis(tmp_path, capsys):
+    """`railvbi sweep scenarios/hslm-20m-simply-supported.toml --trains HSLM-A1 --model
+    interaction` stopped at its first analysis with "the solution blew up"; it is refused before
+    any analysis (exit 2, one line naming run.integrator and the remedy), and nothing runs."""
+    out = tmp_path / "sw"
+    argv = ["sweep", str(SCENARIOS / "hslm-20m-simply-supported.toml"), "--trains", "HSLM-A1"]
+    status = main([*argv, "--speeds", "200", "--model", "interaction", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1, err
+    assert "run.integrator" in err[0] and "generalized-alpha" in err[0] and "unstable" in err[0]
+    assert not (out / "analyses.jsonl").exists()
+    sc = load_scenario(SCENARIOS / "yang-yau-sprung-mass.toml", ["run.integrator=newmark"])
+    check_integrator(sc)  # a sprung mass without a wheel mass: Newmark is stable
+    with pytest.raises(UnstableIntegrator, match="vehicle 0"):
+        check_integrator(
+            load_scenario(
+                SCENARIOS / "yang-yau-sprung-mass.toml",
+                ["run.integrator=newmark", "vehicles.0.wheel_mass=1800.0"],
+            )
+        )
