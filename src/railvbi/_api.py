@@ -186,8 +186,11 @@ def sweep(
     histories: bool = False,
     strict: bool = False,
     force: bool = False,
+    verify_dt: bool = False,
 ) -> SweepResult:
     """Trains x speeds on one scenario, as ``railvbi sweep`` does; return the table in memory.
+    ``verify_dt``: as ``--verify-dt``, the governing analyses rerun at dt / 2
+    (``result.meta["verify_dt"]``).
 
     ``trains``: preset names (``["HSLM-A1", "HSLM-A2"]``, or "HSLM-A" for all ten, or one
     comma-separated string); ``speeds``: km/h, a list or the command's ``"120:420:5"``. ``out``:
@@ -228,17 +231,19 @@ def sweep(
                 force=force,
                 strict=strict,
                 warn=_warn_into(kept),
+                verify_dt=verify_dt,
             )
         except ScenarioError as exc:  # the temporary copy of a dict is "<scenario>" to the user
             if Path(exc.file).parent != Path(tmp):
                 raise
             raise ScenarioError("<scenario>", exc.key, exc.problem) from None
     for w in result.meta.get("warnings", []):
-        warnings.warn(w, RailvbiWarning, stacklevel=2)
+        if w not in kept:  # (the checks' warnings were issued as they came)
+            warnings.warn(w, RailvbiWarning, stacklevel=2)
     return dataclasses.replace(
         result,
         out=folder if out is not None else None,
-        warnings=[*kept, *result.meta.get("warnings", [])],
+        warnings=list(dict.fromkeys([*kept, *result.meta.get("warnings", [])])),
     )
 
 

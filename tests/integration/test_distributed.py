@@ -257,6 +257,7 @@ def test_a_distributed_run_that_blows_up_stops_with_exit_1_and_writes_no_results
             "run.integrator=newmark",
             "--set",
             "run.duration=0.4",
+            "--force",  # Newmark with wheel masses is refused before it runs, unless forced
         ],
         capture_output=True,
         text=True,

@@ -136,7 +136,8 @@ def test_a_different_sweep_in_the_same_folder_is_refused(scenario, tmp_path, cap
     capsys.readouterr()
     assert main([*base, "--speeds", "210"]) == 2
     err = capsys.readouterr().err
-    assert "speeds_kmh" in err and err.strip().count("\n") == 0
+    lines = [x for x in err.strip().splitlines() if not x.startswith("railvbi: warning: ")]
+    assert "speeds_kmh" in err and len(lines) == 1  # (warnings: its dt is coarser than the rule)
     assert main([*base, "--speeds", "210", "--restart"]) == 0
     rows = json.loads((out / "envelopes.json").read_text())["rows"]
     assert [r["speed_kmh"] for r in rows] == [210.0]
@@ -292,7 +293,8 @@ def test_fast_engine_refuses_interaction_without_numba(tmp_path, monkeypatch, ca
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO)
     argv = ["sweep", str(path), "--out", str(tmp_path / "o"), "--trains", "HSLM-A1"]
-    assert main([*argv, "--speeds", "200", "--model", "interaction", "--engine", "fast"]) == 2
+    stable = ["--set", "run.integrator=generalized-alpha"]  # (Newmark with wheels: refused first)
+    assert main([*argv, "--speeds", "200", "--model", "interaction", "--engine", "fast", *stable]) == 2
     err = capsys.readouterr().err
     assert "railvbi[fast]" in err and "Traceback" not in err
     assert not (tmp_path / "o" / "analyses.jsonl").exists()
@@ -307,8 +309,8 @@ def test_a_diverging_analysis_in_a_worker_fails_the_sweep_with_its_message(tmp_p
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO)
     argv = ["sweep", str(path), "--out", str(tmp_path / "o"), "--trains", "HSLM-A1"]
-    argv += ["--speeds", "200,210", "--model", "interaction", "--jobs", "2"]
-    t0 = time.perf_counter()
+    argv += ["--speeds", "200,210", "--model", "interaction", "--jobs", "2", "--force"]
+    t0 = time.perf_counter()  # (--force: Newmark with wheel masses is refused before it runs)
     assert main([*argv, "--analysis-timeout", "300"]) == 1
     assert time.perf_counter() - t0 < 120
     err = capsys.readouterr().err

@@ -158,3 +158,28 @@ def test_newmark_with_wheel_masses_is_refused_before_any_analysis(tmp_path, caps
                 ["run.integrator=newmark", "vehicles.0.wheel_mass=1800.0"],
             )
         )
+
+
+def test_verify_dt_reports_the_change_of_each_governing_peak(tmp_path):
+    """`railvbi sweep --verify-dt` (the Python API's verify_dt): the governing analyses rerun at
+    dt / 2. With the step engine at a given dt = 1 ms the deck-wide peak of HSLM-A3 at 220 km/h
+    on the 15 m span moves by more than 0.5% at 0.5 ms; at the rule's step (0.25 ms) by less."""
+    import railvbi
+
+    def check(overrides):
+        res = railvbi.sweep(
+            STEEL15, "HSLM-A3", [220.0], overrides, engine="step", verify_dt=True, force=True
+        )
+        cases = res.meta["verify_dt"]["cases"]
+        assert [(c["train"], c["speed_kmh"]) for c in cases] == [("HSLM-A3", 220.0)]
+        c = cases[0]
+        assert c["relative_change"] == pytest.approx(c["change"] / c["az_filt_max"], rel=1e-12)
+        assert c["dt_sensitive"] == (abs(c["az_filt_max"] - 3.5) <= abs(c["change"]))
+        return c
+
+    coarse = check(["run.dt=0.001"])
+    assert coarse["dt"] == pytest.approx(0.001, rel=1e-12)
+    assert abs(coarse["relative_change"]) > 0.005
+    fine = check(None)
+    assert fine["dt"] == pytest.approx(0.00025, rel=1e-12)
+    assert abs(fine["relative_change"]) < 0.005

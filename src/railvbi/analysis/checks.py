@@ -49,7 +49,9 @@ def massive_contacts(sc: Scenario) -> list[int]:
     ]
 
 
-def check_integrator(sc: Scenario) -> None:
+def check_integrator(
+    sc: Scenario, force: bool = False, warn: Callable[[str], None] | None = None
+) -> None:
     """Refuse (:class:`UnstableIntegrator`) ``run.integrator = "newmark"`` with contacts that
     carry a mass: Newmark with the equilibrium at the step end lets the contact force of a wheel
     mass on a constraint grow without bound (docs/theory/index.md, Time integration;
@@ -58,11 +60,15 @@ def check_integrator(sc: Scenario) -> None:
     if sc.run["integrator"] == "newmark" and massive:
         k = massive[0]
         what = sc.vehicles[k]["kind"]
-        raise UnstableIntegrator(
+        text = (
             f'{sc.path}: run.integrator: "newmark" is unstable with contacts that carry a mass '
             f"(the wheels of vehicle {k}, a {what}): the contact forces grow without bound; use "
             '"generalized-alpha" (--set run.integrator=generalized-alpha)'
         )
+        if not force:
+            raise UnstableIntegrator(text)
+        if warn is not None:
+            warn(f"{text} (running anyway: --force, to study the instability)")
 
 
 def preflight(
@@ -82,7 +88,7 @@ def preflight(
     """
     limits = limits or DEFAULT_LIMITS
     warn = warn or (lambda text: None)
-    check_integrator(sc)
+    check_integrator(sc, force, warn)
     findings = plausibility(sc)
     if strict and findings:
         more = f" (and {len(findings) - 1} more)" if len(findings) > 1 else ""

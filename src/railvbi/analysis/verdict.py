@@ -8,8 +8,9 @@ EN 1991-2 §6.4 criterion the run's model can give, in the schema of
 - passenger comfort (EN 1990 A2.4.4.3.2, Table A2.9): the peak car-body vertical acceleration
   b_v of the vehicles with a body against the "very good" level 1.0 m/s^2 (the level reached is in
   ``reason``); not assessed for moving forces (no car body);
-- the criteria that need the static LM71 load case (the dynamic enhancement against Phi x LM71,
-  the deformations under LM71 x Phi) are listed as not assessed, with the reason.
+- the criteria of other commands are listed as not assessed, naming the command that gives them:
+  the dynamic enhancement against Phi x LM71 (``railvbi sweep``), the deformations under
+  LM71 x Phi (``railvbi en1991 check``).
 """
 
 from __future__ import annotations
@@ -93,7 +94,7 @@ def comfort(cols, data, extra: dict | None = None) -> Criterion:
 
 
 def elsewhere(ids=("dynamic_enhancement", "deflection_LM71", "end_rotation_LM71")) -> list[Criterion]:
-    """The criteria that need the static LM71 case, listed as not assessed."""
+    """The criteria of other commands, listed by a single run as not assessed."""
     titles = {
         "dynamic_enhancement": (
             "dynamic enhancement (1 + phi'dyn + phi''/2) vs Phi x LM71",
@@ -102,16 +103,14 @@ def elsewhere(ids=("dynamic_enhancement", "deflection_LM71", "end_rotation_LM71"
         "deflection_LM71": ("vertical deflection under LM71 x Phi", "EN 1990 A2.4.4.2.3"),
         "end_rotation_LM71": ("end rotation of the deck under LM71 x Phi", "EN 1990 A2.4.4.2.3"),
     }
+    where = {
+        "dynamic_enhancement": "needs the trains' static effect against Phi x LM71: railvbi sweep "
+        "gives it (EN 1991-2 eq. 6.16)",
+        "deflection_LM71": "a static LM71 load case: railvbi en1991 check SCENARIO gives it",
+        "end_rotation_LM71": "a static LM71 load case: railvbi en1991 check SCENARIO gives it",
+    }
     return [
-        not_assessed(
-            i,
-            titles[i][0],
-            "-",
-            titles[i][1],
-            "EN 1991-2 / EN 1990 A2",
-            "needs the static LM71 load case, which railvbi does not compute yet",
-        )
-        for i in ids
+        not_assessed(i, titles[i][0], "-", titles[i][1], "EN 1991-2 / EN 1990 A2", where[i]) for i in ids
     ]
 
 

@@ -24,10 +24,10 @@ from railvbi._version import __version__
 
 def commands() -> tuple:
     """The subcommand modules, in ``--help`` order (imported here, not at start-up)."""
-    from railvbi.cli import bridge, certs, compose, modes, plot, replay, service, sweep, train
+    from railvbi.cli import bridge, certs, compose, en1991, modes, plot, replay, service, sweep, train
     from railvbi.cli import run as run_cmd
 
-    return (run_cmd, modes, bridge, plot, replay, service, sweep, train, compose, certs)
+    return (run_cmd, modes, bridge, plot, replay, service, sweep, en1991, train, compose, certs)
 
 
 def build_parser():

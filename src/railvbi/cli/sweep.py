@@ -45,6 +45,12 @@ def add_parser(sub) -> None:
         "the llm step in a compiled loop, the same numbers, needs pip install 'railvbi[fast]')",
     )
     s.add_argument("--histories", action="store_true", help="also write histories.csv per analysis")
+    s.add_argument(
+        "--verify-dt",
+        action="store_true",
+        help="rerun the governing analyses at dt/2 and report the change of each governing peak "
+        "(dt-sensitive verdicts flagged; envelopes.json sweep.verify_dt and the report)",
+    )
     s.add_argument("--restart", action="store_true", help="discard the folder's finished analyses first")
     s.add_argument(
         "--analysis-timeout",
@@ -106,12 +112,21 @@ def run(args) -> int:
             force=args.force,
             strict=args.strict,
             warn=warn,
+            verify_dt=args.verify_dt,
         )
     finally:
         signal.signal(signal.SIGTERM, old)
     for w in result.meta["warnings"]:
         if w not in printed:  # (the checks' warnings were printed as they came)
             print(f"railvbi: warning: {w}", file=sys.stderr)
+    check = result.meta.get("verify_dt")
+    if check is not None:
+        sens = check["dt_sensitive"]
+        sys.stderr.write(
+            f"railvbi: --verify-dt: {len(check['cases'])} governing analyses at dt/2: largest "
+            f"change of a peak {100 * check['max_relative_change']:.3g}%; "
+            + (f"dt-sensitive: {', '.join(sens)}\n" if sens else "no verdict is dt-sensitive\n")
+        )
     fails = sum(r["az_check"] == "fail" for r in result.rows)
     if sys.stderr.isatty():
         sys.stderr.write(

@@ -162,7 +162,7 @@ def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> Non
     for t in trains:
         for v in sorted({min(speeds), max(speeds)}):
             sc = analysis_scenario(ctx0, Analysis(0, t, v))
-            check_integrator(sc)
+            check_integrator(sc, force, once)
             x0 = min(float(tv.contact_x0.min()) for tv in sc.build_train().vehicles)
             if not x0 < sc.bridge_length:  # the run lasts until the last axle has left the bridge
                 raise SweepError(
@@ -211,6 +211,7 @@ def run_sweep(
     force: bool = False,
     strict: bool = False,
     warn: Callable[[str], None] | None = None,
+    verify_dt: bool = False,
 ) -> SweepResult:
     """Run (or resume) the sweep of ``trains`` x ``speeds`` [km/h] on a scenario into ``out``.
 
@@ -220,7 +221,8 @@ def run_sweep(
 
     First the checks of a run (docs/guide/checks.md) on each train's slowest and fastest analysis:
     plausibility warnings to ``warn`` once each (errors if ``strict``), and an analysis that does
-    not fit refused unless ``force`` (:func:`_preflight`).
+    not fit refused unless ``force`` (:func:`_preflight`). ``verify_dt``: rerun the governing
+    analyses at dt / 2 (:func:`verify_time_step`), in envelopes.json ``sweep.verify_dt``.
     """
     from railvbi.scenario import trainsets
 
@@ -360,11 +362,22 @@ def run_sweep(
     from railvbi.standards.criteria import to_json
 
     criteria = sweep_criteria(rows, limit, track_form)
+    if not base.is_3d:  # EN 1991-2 6.4.6.5(3): against Phi_2 x LM71 (2D beams)
+        from railvbi.analysis.en1991_check import enhancement_criterion, lm71_static
+        from railvbi.standards import lm71
+
+        L = float(max(base.bridge["spans"]))
+        y71 = lm71_static(base)["deflection"]
+        enh = enhancement_criterion(rows, y71, L, freqs[0], lm71.phi2(L))
+        if enh is not None:
+            criteria.append(enh)
+    from railvbi.standards.criteria import verdict as overall
+
     meta = {
         **spec,
         "date_utc": _now_utc(),
         "criteria": to_json(criteria),
-        "verdict": criteria[0].check,
+        "verdict": overall(criteria),
         "inputs": _inputs(base),
         "dt": base.run["dt"],
         "dt_rule": dt_statement(base),
@@ -387,6 +400,8 @@ def run_sweep(
         "warnings": warnings,
         "monitors": [m.label for m in base.monitors],
     }
+    if verify_dt:
+        meta["verify_dt"] = verify_time_step(ctx, analyses, rows)
     write_table(out, rows, meta)
     result = SweepResult(rows, meta, out, len(todo), walls)
     if report:
@@ -394,6 +409,58 @@ def run_sweep(
 
         write_report(out, rows, meta)
     return result
+
+
+def governing_analyses(rows: list[dict]) -> list[int]:
+    """Rows whose verdict governs: per train the largest deck-wide filtered peak and the one
+    nearest the limit (its smallest |margin|), in sweep order."""
+    picks: set[int] = set()
+    by_train: dict[str, list[int]] = {}
+    for i, r in enumerate(rows):
+        by_train.setdefault(r["train"], []).append(i)
+    for idx in by_train.values():
+        picks.add(max(idx, key=lambda i: rows[i]["az_filt_max"]))
+        picks.add(min(idx, key=lambda i: abs(rows[i]["az_margin"])))
+    return sorted(picks)
+
+
+def verify_time_step(ctx: Context, analyses, rows: list[dict]) -> dict:
+    """Rerun the governing analyses (:func:`governing_analyses`) at half their step and report
+    the change of each governing peak (the deck-wide filtered deck acceleration): a verdict is
+    dt-sensitive when its peak lies within that change of the limit (|peak - limit| <= |change|)
+    or flips at dt / 2."""
+    import dataclasses
+
+    cases = []
+    for i in governing_analyses(rows):
+        row = rows[i]
+        raw = apply_overrides(ctx.raw, [f"run.dt={row['dt'] / 2!r}"], ctx.file)
+        half = run_analysis(dataclasses.replace(ctx, raw=raw, histories=None), analyses[i])["row"]
+        a, b = row["az_filt_max"], half["az_filt_max"]
+        change = b - a
+        sensitive = abs(a - ctx.limit) <= abs(change) or row["az_check"] != half["az_check"]
+        cases.append(
+            {
+                "train": row["train"],
+                "speed_kmh": row["speed_kmh"],
+                "dt": row["dt"],
+                "az_filt_max": a,
+                "az_filt_max_half_dt": b,
+                "change": change,
+                "relative_change": change / a if a > 0 else 0.0,
+                "az_check": row["az_check"],
+                "az_check_half_dt": half["az_check"],
+                "dt_sensitive": bool(sensitive),
+            }
+        )
+    worst = max((abs(c["relative_change"]) for c in cases), default=0.0)
+    return {
+        "rule": "governing analyses (per train: the largest peak and the one nearest the limit) "
+        "rerun at dt / 2; dt-sensitive: |peak - limit| <= |change at dt / 2|, or the check flips",
+        "cases": cases,
+        "max_relative_change": worst,
+        "dt_sensitive": [f"{c['train']}@{c['speed_kmh']:g}" for c in cases if c["dt_sensitive"]],
+    }
 
 
 def _now_utc() -> str:

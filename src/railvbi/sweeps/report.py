@@ -226,6 +226,19 @@ def verdict_lines(rows: list[dict], meta: dict) -> list[str]:
         f"engine: {meta['engine']}; railvbi {meta['railvbi_version']}; date (UTC): "
         f"{meta.get('date_utc', '')}; scenario sha256 {meta['scenario_sha256'][:16]}"
     )
+    check = meta.get("verify_dt")
+    if check is not None:
+        lines.append(
+            f"--verify-dt: {len(check['cases'])} governing analyses rerun at dt / 2; largest change "
+            f"of a governing peak {100 * check['max_relative_change']:.3g}%; dt-sensitive verdicts: "
+            + (", ".join(check["dt_sensitive"]) or "none")
+        )
+        for c in check["cases"]:
+            lines.append(
+                f"    {c['train']} at {c['speed_kmh']:g} km/h: {c['az_filt_max']:.4g} m/s^2 at dt = "
+                f"{c['dt']:g} s, {c['az_filt_max_half_dt']:.4g} at dt / 2 "
+                f"({100 * c['relative_change']:+.3g}%){' dt-sensitive' if c['dt_sensitive'] else ''}"
+            )
     for w in meta.get("warnings", []):
         lines.append(f"warning: {w}")
     return lines
