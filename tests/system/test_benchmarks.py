@@ -33,6 +33,7 @@ CASES = {
     "bench_hosts.py": "run/floor",
     "bench_large_matrices.py": "peak memory / dense K",
     "bench_timestep.py": "step/fast - 1",
+    "bench_en_sweep.py": "ratio jobs 1 / jobs 2",
 }
 # shared modules, and the container benchmark (run by tests/system/test_containers.py, which
 # builds the image it needs)

@@ -300,6 +300,19 @@ def plausibility(sc: Scenario) -> list[Finding]:
                     f"spacing ({spacing:.3g} m): its shortest wavelengths are aliased",
                 )
             )
+    return one_per_cause(out)
+
+
+def one_per_cause(findings: list[Finding]) -> list[Finding]:
+    """One finding per rule and key: the first one's message and how many more there are (50
+    vehicles of a train starting on the bridge are one warning, not 50)."""
+    groups: dict[tuple[str, str], list[Finding]] = {}
+    for f in findings:
+        groups.setdefault((f.rule, f.key), []).append(f)
+    out = []
+    for (rule, key), fs in groups.items():
+        more = f" (and {len(fs) - 1} more of the same cause)" if len(fs) > 1 else ""
+        out.append(Finding(rule, key, fs[0].message + more))
     return out
 
 

@@ -21,22 +21,33 @@ class Progress:
         self.unit = unit
         self._last = -1.0
         self._t0 = time.perf_counter()
+        self._first: tuple[int, float] | None = None  # (done, time) of the first call
 
     def __call__(self, done: int, total: int) -> None:
         if not self.enabled:
             return
         frac = done / total if total else 1.0
         now = time.perf_counter()
+        if self._first is None:
+            self._first = (done, now)
         if done != total and now - self._last < 0.1:
             return
         self._last = now
         width = 30
         bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
-        elapsed = now - self._t0
-        eta = elapsed / frac - elapsed if frac > 0 else 0.0
-        self.stream.write(
-            f"\r{self.label} [{bar}] {frac:6.1%} {self.unit} {done}/{total} eta {eta:5.1f}s"
-        )
+        eta = self.eta(done, total, now)
+        shown = "    ?" if eta is None else f"{eta:5.1f}s"
+        self.stream.write(f"\r{self.label} [{bar}] {frac:6.1%} {self.unit} {done}/{total} eta {shown}")
         if done == total:
             self.stream.write("\n")
         self.stream.flush()
+
+    def eta(self, done: int, total: int, now: float) -> float | None:
+        """Seconds left at the rate since the first call (what was done before it, e.g. the
+        analyses of a resumed sweep, does not count); None until one item has been done."""
+        if self._first is None:
+            return None
+        d0, t0 = self._first
+        if done <= d0 or now <= t0:
+            return 0.0 if done >= total else None
+        return (total - done) * (now - t0) / (done - d0)

@@ -77,10 +77,11 @@ def run(args) -> int:
     types = report["bridge"].get("mode_types") or [""] * len(report["bridge"]["frequencies_hz"])
     for i, (f, kind) in enumerate(zip(report["bridge"]["frequencies_hz"], types, strict=True), 1):
         print(f"  mode {i:2d}  {f:10.4f} Hz  {kind}".rstrip())
-    for v in report["vehicles"]:
-        print(f"vehicle{v['index']} ({v['kind']}), wheels held on a rigid rail:")
+    for names, v in _groups(report["vehicles"]):
         if not v["modes"]:
-            print("  no DOFs")
+            print(f"{names} ({v['kind']}): no DOFs")
+            continue
+        print(f"{names} ({v['kind']}), wheels held on a rigid rail:")
         for m in v["modes"]:
             print(f"  {m['frequency_hz']:10.4f} Hz  {m['dominant_dof']}")
     for h in report.get("hunting", []):
@@ -94,3 +95,22 @@ def run(args) -> int:
                 f"({h['critical_speed_km_h']:.1f} km/h), hunting at {h['frequency_hz']:.2f} Hz"
             )
     return 0
+
+
+def _groups(vehicles: list[dict]) -> list[tuple[str, dict]]:
+    """Identical vehicles (same kind and modes) as one entry: ("vehicle0-49 (50 vehicles)", v)."""
+    groups: dict[str, list[dict]] = {}
+    for v in vehicles:
+        key = json.dumps([v["kind"], v["modes"]], sort_keys=True)
+        groups.setdefault(key, []).append(v)
+    out = []
+    for vs in groups.values():
+        idx = [v["index"] for v in vs]
+        if len(idx) == 1:
+            names = f"vehicle{idx[0]}"
+        elif idx == list(range(idx[0], idx[-1] + 1)):
+            names = f"vehicle{idx[0]}-{idx[-1]} ({len(idx)} identical vehicles)"
+        else:
+            names = f"vehicles {', '.join(map(str, idx))} ({len(idx)} identical)"
+        out.append((names, vs[0]))
+    return out

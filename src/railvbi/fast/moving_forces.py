@@ -273,6 +273,8 @@ class MovingForceResponse:
     u: np.ndarray
     a: np.ndarray
     modes: int
+    modal_a: np.ndarray | None = None  # (n_steps + 1, modes) modal accelerations (keep_modal)
+    weights: np.ndarray | None = None  # (modes, n_monitors): a = modal_a @ weights
 
     @property
     def peaks(self) -> tuple[np.ndarray, np.ndarray]:
@@ -281,11 +283,21 @@ class MovingForceResponse:
 
 
 def moving_forces(
-    basis: ModalBasis, x0, P, speed: float, dt: float, n_steps: int, monitor_x
+    basis: ModalBasis,
+    x0,
+    P,
+    speed: float,
+    dt: float,
+    n_steps: int,
+    monitor_x,
+    keep_modal: bool = False,
 ) -> MovingForceResponse:
     """Deck response at ``monitor_x`` [m] to loads ``P`` [N, downward] starting at ``x0`` [m]
     (<= 0: off the bridge) and moving at ``speed`` [m/s], sampled every ``dt`` [s] for
-    ``n_steps`` steps (module docstring). Modes with no displacement at any monitor are skipped."""
+    ``n_steps`` steps (module docstring). Modes with no displacement at any monitor are skipped.
+    ``keep_modal``: also keep the modal accelerations and the mode shapes at the monitors
+    (``a = modal_a @ weights``: a linear filter of ``a`` is that of ``modal_a`` times ``weights``,
+    which is cheaper when there are more monitors than modes)."""
     mon = basis.shape(np.asarray(monitor_x, dtype=float))  # (n_mon, n_modes)
     used = np.any(np.abs(mon) > SKIP_SHAPE * basis.shape_scale, axis=0)
     key = ("select", used.tobytes())
@@ -293,8 +305,13 @@ def moving_forces(
         basis._cache[key] = basis.select(used)
     sub = basis._cache[key]
     F = modal_forces(sub, x0, P, speed, dt, n_steps)
-    u, a = modal_response(sub, F, dt, weights=mon[:, used].T)
-    return MovingForceResponse(np.arange(n_steps + 1) * dt, u, a, int(used.sum()))
+    t = np.arange(n_steps + 1) * dt
+    weights = mon[:, used].T
+    if keep_modal:
+        q, qa = modal_response(sub, F, dt)
+        return MovingForceResponse(t, q @ weights, qa @ weights, int(used.sum()), qa, weights)
+    u, a = modal_response(sub, F, dt, weights=weights)
+    return MovingForceResponse(t, u, a, int(used.sum()))
 
 
 def moving_force_response(sc, n_modes: int | None = None, max_frequency: float | None = None):

@@ -144,7 +144,10 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
             raise ScenarioError(file, key, "missing required section")
     if "vehicles" not in raw and "train" not in raw:
         raise ScenarioError(file, "vehicles", "missing required section (or a [train] preset)")
-    run = validate_table(raw["run"], RUN, "run", file)
+    run_raw = raw["run"]
+    if isinstance(run_raw, dict) and run_raw.get("dt") == "auto":  # as left out: the rule's step
+        run_raw = {k: v for k, v in run_raw.items() if k != "dt"}
+    run = validate_table(run_raw, RUN, "run", file)
     b_kind = raw["bridge"].get("kind") if isinstance(raw["bridge"], dict) else None
     if b_kind in BRIDGE_KINDS_3D:
         from railvbi.scenario.bridges import BridgeSpecError, frame_length, validate_frame

@@ -29,6 +29,8 @@ class Response:
     wheel_force: np.ndarray | None = None
     wheel_static: np.ndarray | None = None
     result: Any = None
+    a_filtered: np.ndarray | None = None  # the EN-filtered a, where the engine gives it
+    cutoff_hz: float | None = None  # ... at this cut-off [Hz]
 
 
 def step_engine(sc: Scenario) -> Response:
@@ -112,7 +114,8 @@ def fast_engine(sc: Scenario) -> Response:
     Refuses (bad input, one line) 3D bridges, car3d, non-rigid contact laws, non-classical
     damping under moving forces, and interaction without numba."""
     from railvbi.fast import FastEngineError, basis_from_model, moving_forces
-    from railvbi.standards.en1991 import acceleration_cutoff
+    from railvbi.scenario.timestep import cached_frequencies
+    from railvbi.standards.en1991 import acceleration_cutoff, filter_acceleration
 
     if sc.bridge["kind"] != "beam":
         raise FastEngineError("bridge.kind: the fast engine needs a 2D beam (use --engine step)")
@@ -144,6 +147,7 @@ def fast_engine(sc: Scenario) -> Response:
         sc.run["dt"],
         sc.n_steps(train),
         [m.x for m in sc.monitors],
+        keep_modal=True,
     )
     if not (np.isfinite(r.u).all() and np.isfinite(r.a).all()):  # (extreme values: EI = 1e300)
         from railvbi.analysis.state_guard import StateDiverged, value_hint
@@ -153,7 +157,12 @@ def fast_engine(sc: Scenario) -> Response:
             "(--engine step steps it under the run's checks)",
             0,
         )
-    return Response(r.t, r.u, r.a)
+    # the EN filter is linear: filtering the modal accelerations (a few) and superposing them
+    # gives the filtered deck accelerations at every point (many) to round-off
+    assert r.modal_a is not None and r.weights is not None
+    fc = acceleration_cutoff(cached_frequencies(sc))
+    a_f = filter_acceleration(r.modal_a, sc.run["dt"], fc) @ r.weights
+    return Response(r.t, r.u, r.a, a_filtered=a_f, cutoff_hz=fc)
 
 
 ENGINES: dict[str, Callable[[Scenario], Response]] = {"step": step_engine, "fast": fast_engine}

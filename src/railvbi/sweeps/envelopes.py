@@ -15,7 +15,14 @@ from railvbi.sweeps.grid import KMH, Analysis, Context, resolved_model
 def envelope(ctx: Context, analysis: Analysis, sc: Scenario, r: Response) -> dict:
     """One row of the table (module docstring) from an analysis' response."""
     dt = sc.run["dt"]
-    a_f = en1991.filter_acceleration(r.a, dt, ctx.cutoff)
+    if (
+        r.a_filtered is not None
+        and r.cutoff_hz is not None
+        and abs(r.cutoff_hz - ctx.cutoff) < 1e-9 * ctx.cutoff
+    ):
+        a_f = r.a_filtered
+    else:
+        a_f = en1991.filter_acceleration(r.a, dt, ctx.cutoff)
     row: dict = {
         "train": analysis.train,
         "model": resolved_model(analysis.train, sc.raw["train"].get("model")),
