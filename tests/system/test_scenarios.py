@@ -42,11 +42,19 @@ def test_scenario_runs_from_the_command_line(tmp_path, name):
     assert proc.returncode == 0, proc.stderr
     cols, data = read_histories(out / "histories.csv")
     summary = json.loads((out / "summary.json").read_text())
-    # no progress bar off a terminal, and the one final line: steps, time, where the results are
+    # no progress bar off a terminal; the warnings (kept in summary.json), then the one final
+    # line: steps, time, the EN deck acceleration verdict, where the results are
     assert proc.stdout == ""
-    assert proc.stderr == (
+    deck = next(c for c in summary["criteria"] if c["id"] == "deck_acceleration")
+    verdict = (
+        f"; EN deck acceleration {deck['value']:.4g} m/s^2 (limit {deck['limit']:g}, at x = "
+        f"{deck['governing']['x_m']:g} m): {deck['check']}"
+    )
+    lines = proc.stderr.splitlines()
+    assert lines[:-1] == [f"railvbi: warning: {w}" for w in summary["warnings"]]
+    assert lines[-1] == (
         f"railvbi: {summary['steps']} steps in {summary['wall_time_s']:.2f} s "
-        f"({summary['time_per_step_us']:.0f} us/step); results in {out}\n"
+        f"({summary['time_per_step_us']:.0f} us/step){verdict}; results in {out}"
     )
     sc = load_scenario(SCENARIOS / name, ["run.duration=0.25"])
     assert summary["steps"] == sc.n_steps() == data.shape[0] - 1

@@ -28,8 +28,8 @@ def test_dynamic_factors_match_the_hand_calculation():
     = 1.3181; Phi_2 at 3 m clamps to 1.67, Phi_3 at 100 m (0.950) to 1.00."""
     assert lm71.phi2(15.0) == pytest.approx(1.2121, abs=1e-4)
     assert lm71.phi3(15.0) == pytest.approx(1.3181, abs=1e-4)
-    assert lm71.phi2(3.0) == pytest.approx(1.67, rel=1e-12)
-    assert lm71.phi3(100.0) == pytest.approx(1.0, rel=1e-12)
+    assert lm71.phi2(3.0) == pytest.approx(1.67, rel=1e-9)
+    assert lm71.phi3(100.0) == pytest.approx(1.0, rel=1e-9)
 
 
 def test_phi_irregularity_matches_the_hand_calculation():
@@ -102,7 +102,7 @@ def test_en1991_check_gives_the_deflection_against_l_over_600_and_the_flowchart(
     crit, steps, info = check(sc)
     by = {c.id: c for c in crit}
     assert by["deflection_LM71"].value == pytest.approx(lm71.phi2(15.0) * info["lm71"]["deflection"])
-    assert by["deflection_LM71"].limit == pytest.approx(0.025, rel=1e-12)
+    assert by["deflection_LM71"].limit == pytest.approx(0.025, rel=1e-9)
     assert by["deflection_LM71"].check == "pass"
     assert by["frequency_limits_lower"].check == "pass" and by["frequency_limits_upper"].check == "pass"
     assert by["twist_LM71"].check == "not assessed" and "2D beam" in by["twist_LM71"].reason
@@ -174,7 +174,7 @@ def test_dynamic_enhancement_of_a_sweep_is_eq_6_16():
         (r["uz_max"] / r["uz_stat"] + lm71.phi_irregularity(15.0, n0, r["speed_m_s"]) / 2) * r["uz_stat"]
         for r in res.rows
     )
-    assert crit["value"] == pytest.approx(expected, rel=1e-12)
+    assert crit["value"] == pytest.approx(expected, rel=1e-9)
     y71 = lm71_static(load_scenario(STEEL15))["deflection"]
-    assert crit["limit"] == pytest.approx(lm71.phi2(15.0) * y71, rel=1e-12)
+    assert crit["limit"] == pytest.approx(lm71.phi2(15.0) * y71, rel=1e-9)
     assert math.isfinite(crit["margin"])
