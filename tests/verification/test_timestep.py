@@ -198,3 +198,22 @@ def test_a_step_below_what_the_work_guard_allows_is_one_line_exit_2(tmp_path, ca
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "HSLM-A99" in err[0]
+
+
+@pytest.mark.slow
+def test_the_deck_wide_envelope_finds_every_failure_that_mid_span_misses():
+    """The issue's 610-analysis sweep of the 15 m span (HSLM-A1...A10, 120-420 km/h every 5 km/h,
+    the fast engine at the rule's step), with monitors every 0.5 m: 446 analyses fail at
+    mid-span, 453 over the 0.5 m monitors, and the deck-wide envelope finds each of those (454:
+    its points are 0.375 m apart)."""
+    import railvbi
+
+    monitors = [0.5 * k for k in range(1, 30)]
+    res = railvbi.sweep(STEEL15, "HSLM-A", "120:420:5", {"output.monitors": monitors}, engine="fast")
+    assert len(res.rows) == 610
+    labels = [f"{x!r}" for x in monitors]
+    mid = {i for i, r in enumerate(res.rows) if r["az_filt_max@7.5"] > 3.5}
+    half_m = {i for i, r in enumerate(res.rows) if max(r[f"az_filt_max@{m}"] for m in labels) > 3.5}
+    deck = {i for i, r in enumerate(res.rows) if r["az_check"] == "fail"}
+    assert len(mid) == 446 and len(half_m) == 453
+    assert half_m <= deck and mid <= deck and len(deck) == 454

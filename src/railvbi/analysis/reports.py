@@ -184,7 +184,8 @@ def make_summary(
         "en1991": modal["en1991"],
         "static_contact_forces": _static_forces(sc),
         "contact": contact_summary(cols, data, sc),
-        "criteria": to_json(criteria),
+        # summary.json holds no null: a criterion not assessed has no value, limit or margin
+        "criteria": [{k: v for k, v in c.items() if v is not None} for c in to_json(criteria)],
         "verdict": verdict(criteria),
         "warnings": [],
     }

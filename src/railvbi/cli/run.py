@@ -145,7 +145,7 @@ def _finished(out, s: dict) -> None:
         return
     verdict = ""
     deck = next((c for c in s.get("criteria", []) if c["id"] == "deck_acceleration"), None)
-    if deck is not None and deck["value"] is not None:
+    if deck is not None and deck.get("value") is not None:
         verdict = (
             f"; EN deck acceleration {deck['value']:.4g} m/s^2 (limit {deck['limit']:g}, at x = "
             f"{deck['governing']['x_m']:g} m): {deck['check']}"

@@ -1,11 +1,14 @@
 """Plots against speed and the self-contained HTML report of a sweep (``railvbi sweep``).
 
-Per monitor X (``plots/monitor-<X>.png``): peak deck displacement (and the static companion as a
+Over the whole deck (``plots/deck.png``, the deck-wide columns) and per monitor X
+(``plots/monitor-<X>.png``): peak deck displacement (and the static companion as a
 reference line per train), peak EN-filtered deck acceleration with the EN 1990 limit, and the
 dynamic enhancement uz_max / uz_stat; resonance speeds v = f1 lambda / i of each train marked as
 dotted vertical lines in its colour. For interaction models ``plots/vehicles.png``: peak car-body
 acceleration against the EN 1990 comfort levels and the wheel-force ratios. ``report.html``
-embeds the plots (base64 PNG), the sweep definition, the warnings and the table.
+embeds the plots (base64 PNG), the verdict (:func:`verdict_lines`), the sweep definition, the
+warnings and the table (a unit on every column); ``report.pdf`` (matplotlib's PDF backend) holds
+the verdict and the plots.
 
 matplotlib's object API on the Agg canvas (no pyplot); imported by the sweep only at the end.
 """
@@ -45,9 +48,11 @@ def _mark_resonances(ax, meta: dict, color: dict, v_lo: float, v_hi: float) -> N
                 ax.axvline(r["speed_kmh"], color=color[train], ls=":", lw=0.9, alpha=0.8)
 
 
-def monitor_figure(rows: list[dict], meta: dict, label: str) -> Figure:
+def monitor_figure(rows: list[dict], meta: dict, label: str | None) -> Figure:
     """Peak displacement, filtered acceleration (with the limit) and enhancement at monitor
-    ``label`` against speed, one line per train."""
+    ``label`` (None: the whole deck, the deck-wide columns) against speed, one line per train."""
+    at = f"@{label}" if label is not None else ""
+    where = f"at x = {label} m" if label is not None else "over the whole deck"
     groups = _by_train(rows)
     color = dict(zip(groups, _colors(len(groups)), strict=True))
     fig = Figure(figsize=(10, 10), dpi=DPI)
@@ -57,16 +62,12 @@ def monitor_figure(rows: list[dict], meta: dict, label: str) -> Figure:
     lo, hi = min(speeds), max(speeds)
     for train, rs in groups.items():
         v = [r["speed_kmh"] for r in rs]
-        ax_u.plot(
-            v, [1e3 * r[f"uz_max@{label}"] for r in rs], "-o", ms=2.5, color=color[train], label=train
-        )
-        ax_u.axhline(1e3 * rs[0][f"uz_stat@{label}"], color=color[train], ls="--", lw=0.8)
-        ax_a.plot(
-            v, [r[f"az_filt_max@{label}"] for r in rs], "-o", ms=2.5, color=color[train], label=train
-        )
+        ax_u.plot(v, [1e3 * r[f"uz_max{at}"] for r in rs], "-o", ms=2.5, color=color[train], label=train)
+        ax_u.axhline(1e3 * rs[0][f"uz_stat{at}"], color=color[train], ls="--", lw=0.8)
+        ax_a.plot(v, [r[f"az_filt_max{at}"] for r in rs], "-o", ms=2.5, color=color[train], label=train)
         ax_e.plot(
             v,
-            [r[f"enhancement@{label}"] or 0.0 for r in rs],
+            [r[f"enhancement{at}"] or 0.0 for r in rs],
             "-o",
             ms=2.5,
             color=color[train],
@@ -80,7 +81,7 @@ def monitor_figure(rows: list[dict], meta: dict, label: str) -> Figure:
         _mark_resonances(ax, meta, color, lo, hi)
         ax.grid(True, alpha=0.4)
     ax_u.set_ylabel("max |u$_z$| [mm]")
-    ax_u.set_title(f"Peak deck displacement at x = {label} m (dashed: static companion)")
+    ax_u.set_title(f"Peak deck displacement {where} (dashed: static companion)")
     ax_a.set_ylabel("max |a$_z$| filtered [m/s²]")
     ax_a.set_title(f"Peak deck acceleration, filtered at {meta['acceleration_cutoff_hz']:.4g} Hz")
     ax_e.set_ylabel("u$_{dyn}$ / u$_{stat}$ [-]")
@@ -158,7 +159,7 @@ def write_report(out: Path, rows: list[dict], meta: dict) -> list[Path]:
     out = Path(out)
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
-    images: list[tuple[str, bytes]] = []
+    images: list[tuple[str, bytes]] = [("deck.png", _png(monitor_figure(rows, meta, None)))]
     for label in meta["monitors"]:
         images.append((f"monitor-{_safe(label)}.png", _png(monitor_figure(rows, meta, label))))
     fig = vehicles_figure(rows, meta)
@@ -267,7 +268,7 @@ def _pdf(rows: list[dict], meta: dict) -> bytes:
                 fontsize=7,
             )
             pdf.savefig(fig)
-        for label in meta["monitors"]:
+        for label in [None, *meta["monitors"]]:
             pdf.savefig(monitor_figure(rows, meta, label))
         fig2 = vehicles_figure(rows, meta)
         if fig2 is not None:
