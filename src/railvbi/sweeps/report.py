@@ -155,21 +155,23 @@ def _safe(label: str) -> str:
 
 
 def write_report(out: Path, rows: list[dict], meta: dict) -> list[Path]:
-    """plots/*.png and report.html in ``out``; returns the written paths."""
+    """plots/*.png, report.html and report.pdf in ``out`` (each figure drawn once, saved as PNG
+    and into the PDF); returns the written paths."""
     out = Path(out)
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
-    images: list[tuple[str, bytes]] = [("deck.png", _png(monitor_figure(rows, meta, None)))]
+    figures: list[tuple[str, Figure]] = [("deck.png", monitor_figure(rows, meta, None))]
     for label in meta["monitors"]:
-        images.append((f"monitor-{_safe(label)}.png", _png(monitor_figure(rows, meta, label))))
+        figures.append((f"monitor-{_safe(label)}.png", monitor_figure(rows, meta, label)))
     fig = vehicles_figure(rows, meta)
     if fig is not None:
-        images.append(("vehicles.png", _png(fig)))
+        figures.append(("vehicles.png", fig))
+    images = [(name, _png(f)) for name, f in figures]
     written = []
     for name, data in images:
         written.append(_atomic_bytes(plots / name, data))
     written.append(_atomic_bytes(out / "report.html", _html(rows, meta, images).encode()))
-    written.append(_atomic_bytes(out / "report.pdf", _pdf(rows, meta)))
+    written.append(_atomic_bytes(out / "report.pdf", _pdf(rows, meta, [f for _, f in figures])))
     return written
 
 
@@ -245,9 +247,9 @@ def verdict_lines(rows: list[dict], meta: dict) -> list[str]:
     return lines
 
 
-def _pdf(rows: list[dict], meta: dict) -> bytes:
+def _pdf(rows: list[dict], meta: dict, figures: list[Figure]) -> bytes:
     """report.pdf (matplotlib's PDF backend): a page of the statement (verdict_lines), then the
-    plots."""
+    plots (``figures``)."""
     import textwrap
 
     from matplotlib.backends.backend_pdf import PdfPages
@@ -268,11 +270,8 @@ def _pdf(rows: list[dict], meta: dict) -> bytes:
                 fontsize=7,
             )
             pdf.savefig(fig)
-        for label in [None, *meta["monitors"]]:
-            pdf.savefig(monitor_figure(rows, meta, label))
-        fig2 = vehicles_figure(rows, meta)
-        if fig2 is not None:
-            pdf.savefig(fig2)
+        for f in figures:
+            pdf.savefig(f)
     return buf.getvalue()
 
 
