@@ -54,13 +54,16 @@ def reference(scenario, tmp_path_factory):
 
 def test_jobs_2_gives_the_same_table_as_jobs_1(scenario, reference, tmp_path):
     """`railvbi sweep --jobs 2` (two spawned worker processes): envelopes.csv byte-identical to
-    --jobs 1; the report and one plot per monitor are written."""
+    --jobs 1; the report (HTML and PDF), the whole-deck plot and one plot per monitor are
+    written."""
     out = tmp_path / "j2"
     argv = ["sweep", str(scenario), "--out", str(out), "--trains", ",".join(TRAINS)]
     assert main([*argv, "--speeds", SPEEDS, "--jobs", "2"]) == 0
     assert (out / "envelopes.csv").read_bytes() == reference
-    assert (out / "report.html").read_text().count("data:image/png;base64,") == 2
-    assert sorted(p.name for p in (out / "plots").iterdir()) == ["monitor-3.75.png", "monitor-7.5.png"]
+    assert (out / "report.html").read_text().count("data:image/png;base64,") == 3
+    assert (out / "report.pdf").read_bytes().startswith(b"%PDF")
+    plots = sorted(p.name for p in (out / "plots").iterdir())
+    assert plots == ["deck.png", "monitor-3.75.png", "monitor-7.5.png"]
 
 
 def test_interrupted_then_resumed_gives_the_same_table(scenario, reference, tmp_path):

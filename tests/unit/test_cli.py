@@ -60,10 +60,12 @@ def test_modes_json_lists_bridge_and_vehicle_frequencies(capsys):
 
 
 def test_modes_text_output(capsys):
-    """The text table names the bridge modes and each vehicle's dominant DOF."""
+    """The text table names the bridge modes and each vehicle's dominant DOF, identical vehicles
+    once (the four ICE3 cars: one group)."""
     assert main(["modes", TRAIN]) == 0
     out = capsys.readouterr().out
-    assert "mode  1" in out and "vehicle3 (car2d)" in out and "body.pitch" in out
+    assert "mode  1" in out and "body.pitch" in out
+    assert "vehicle0-3 (4 identical vehicles) (car2d)" in out and out.count("body.pitch") == 1
 
 
 def test_trailer_car2d_frequencies_match_published(tmp_path, capsys):

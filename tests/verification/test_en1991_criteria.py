@@ -178,3 +178,26 @@ def test_dynamic_enhancement_of_a_sweep_is_eq_6_16():
     y71 = lm71_static(load_scenario(STEEL15))["deflection"]
     assert crit["limit"] == pytest.approx(lm71.phi2(15.0) * y71, rel=1e-9)
     assert math.isfinite(crit["margin"])
+
+
+def test_comfort_criterion_of_a_sweep_with_vehicle_models():
+    """An interaction sweep (sprung masses): comfort b_v is the largest car-body acceleration of
+    its rows against 1.0 m/s^2; a moving-force sweep lists it as not assessed, saying why."""
+    pytest.importorskip("numba")
+    import railvbi
+
+    over = {"run.integrator": "generalized-alpha", "bridge.damping.delta_zeta": False}
+    res = railvbi.sweep(
+        SCENARIOS / "hslm-20m-simply-supported.toml",
+        "HSLM-A1",
+        [200.0, 210.0],
+        over,
+        model="sprung_mass",
+        engine="fast",
+    )
+    cb = next(c for c in res.meta["criteria"] if c["id"] == "comfort_bv")
+    assert cb["value"] == pytest.approx(max(r["carbody_az_max"] for r in res.rows), rel=1e-9)
+    assert cb["limit"] == pytest.approx(1.0) and cb["governing"]["train"] == "HSLM-A1"
+    mf = railvbi.sweep(STEEL15, "HSLM-A3", [220.0], engine="fast")
+    cb0 = next(c for c in mf.meta["criteria"] if c["id"] == "comfort_bv")
+    assert cb0["check"] == "not assessed" and "moving forces" in cb0["reason"]

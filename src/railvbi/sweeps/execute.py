@@ -477,13 +477,39 @@ def _inputs(sc: Scenario) -> dict:
 
 def sweep_criteria(rows: list[dict], limit: float, track_form: str) -> list:
     """The criteria of a sweep (standards.criteria): the deck acceleration at its governing
-    analysis (the largest deck-wide filtered peak: train, speed, position)."""
-    from railvbi.analysis.verdict import DECK_SOURCE
-    from railvbi.standards.criteria import Criterion
+    analysis (the largest deck-wide filtered peak: train, speed, position), and comfort b_v at
+    the largest car-body acceleration (not assessed for moving forces)."""
+    from railvbi.analysis.verdict import COMFORT_SOURCE, DECK_SOURCE
+    from railvbi.standards.criteria import Criterion, not_assessed
 
     gov = max(rows, key=lambda r: r["az_filt_max"])
     n_fail = sum(r["az_check"] == "fail" for r in rows)
+    bodies = [r for r in rows if r.get("carbody_az_max") is not None]
+    comfort_title = "peak car-body vertical acceleration b_v (passenger comfort, very good)"
+    if bodies:
+        worst = max(bodies, key=lambda r: r["carbody_az_max"])
+        comfort = Criterion(
+            "comfort_bv",
+            comfort_title,
+            float(worst["carbody_az_max"]),
+            en1991.COMFORT_LEVELS[0][1],
+            "m/s^2",
+            "EN 1990 A2.4.4.3.2",
+            COMFORT_SOURCE,
+            governing={"train": worst["train"], "speed_kmh": worst["speed_kmh"]},
+            reason=f"comfort level reached: {worst['comfort']} (unfiltered)",
+        )
+    else:
+        comfort = not_assessed(
+            "comfort_bv",
+            comfort_title,
+            "m/s^2",
+            "EN 1990 A2.4.4.3.2",
+            COMFORT_SOURCE,
+            "the trains are moving forces (no car body): --model sprung_mass / car2d to assess it",
+        )
     return [
+        comfort,
         Criterion(
             "deck_acceleration",
             f"peak vertical deck acceleration ({track_form.replace('_', ' ')} track)",
@@ -498,8 +524,8 @@ def sweep_criteria(rows: list[dict], limit: float, track_form: str) -> list:
                 "x_m": gov["az_filt_max_x"],
             },
             reason=f"{n_fail} of {len(rows)} analyses fail; EN-filtered, deck-wide maximum",
-        )
-    ]
+        ),
+    ][::-1]  # the deck acceleration first
 
 
 def _fields_after_raw(sc: Scenario) -> tuple:
