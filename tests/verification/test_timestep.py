@@ -217,3 +217,18 @@ def test_the_deck_wide_envelope_finds_every_failure_that_mid_span_misses():
     deck = {i for i, r in enumerate(res.rows) if r["az_check"] == "fail"}
     assert len(mid) == 446 and len(half_m) == 453
     assert half_m <= deck and mid <= deck and len(deck) == 454
+
+
+def test_the_deck_wide_envelope_does_not_depend_on_the_mesh():
+    """The deck points are read through the shape functions: 20 elements per span (the default)
+    and 80 give the same deck-wide peaks and positions on the 15 m span (measured: 0.003%)."""
+    import railvbi
+
+    def peaks(n):
+        res = railvbi.sweep(
+            STEEL15, "HSLM-A3,HSLM-A1", [220.0, 350.0], {"bridge.elements_per_span": n}, engine="fast"
+        )
+        return [(r["az_filt_max"], r["az_filt_max_x"]) for r in res.rows]
+
+    for (a20, x20), (a80, x80) in zip(peaks(20), peaks(80), strict=True):
+        assert a20 == pytest.approx(a80, rel=1e-3) and x20 == pytest.approx(x80, abs=1e-9)
