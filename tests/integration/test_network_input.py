@@ -14,7 +14,9 @@ YANG = SCENARIOS / "yang-yau-sprung-mass.toml"
 
 
 def _one_line(proc) -> str:
-    lines = proc.stderr.strip().splitlines()
+    """The one error line (the interface's checks may warn first: the example's dt of 1 ms is
+    coarser than the time step rule)."""
+    lines = [x for x in proc.stderr.strip().splitlines() if not x.startswith("railvbi: warning: ")]
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     return lines[0]
 

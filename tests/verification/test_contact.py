@@ -396,7 +396,8 @@ def test_bad_contact_input_exits_2_with_one_line(tmp_path, capsys, text, args, k
     code = main(["run", str(path), "--out", str(tmp_path / "out"), *args])
     err = capsys.readouterr().err
     assert code == 2, err
-    lines = err.strip().splitlines()
+    # (the checks' warnings come first: its dt is coarser than the time step rule)
+    lines = [x for x in err.strip().splitlines() if not x.startswith("railvbi: warning: ")]
     assert len(lines) == 1, err
     assert str(path) in lines[0] and key in lines[0] and problem in lines[0], lines[0]
     assert not (tmp_path / "out" / "summary.json").exists()
@@ -419,7 +420,7 @@ def test_contact_solve_that_does_not_converge_fails_naming_step_and_wheel(tmp_pa
     code = main(["run", str(path), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert code == 1, err
-    lines = err.strip().splitlines()
+    lines = [x for x in err.strip().splitlines() if not x.startswith("railvbi: warning: ")]
     assert len(lines) == 1 and "Traceback" not in err, err
     assert "no convergence at step" in lines[0] and "vehicle0.contact0" in lines[0], lines[0]
     assert not (tmp_path / "out" / "histories.csv").exists()
