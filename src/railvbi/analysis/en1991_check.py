@@ -143,6 +143,11 @@ def check(
     st = lm71_static(sc, alpha)
     delta = phi * st["deflection"]
     note = f"{name} = {phi:.4g} (L_phi = {L:g} m), alpha = {alpha:g}"
+    if continuous or sc.is_3d:
+        note += (
+            "; L_phi taken as the longest span: the determinant lengths of EN 1991-2 Table 6.2 for "
+            "continuous beams, arches and frames are not applied (check it)"
+        )
     if continuous:
         note += "; the distributed load covers the whole bridge (not the unfavourable parts only)"
     out.append(
