@@ -54,13 +54,16 @@ def reference(scenario, tmp_path_factory):
 
 def test_jobs_2_gives_the_same_table_as_jobs_1(scenario, reference, tmp_path):
     """`railvbi sweep --jobs 2` (two spawned worker processes): envelopes.csv byte-identical to
-    --jobs 1; the report and one plot per monitor are written."""
+    --jobs 1; the report (HTML and PDF), the whole-deck plot and one plot per monitor are
+    written."""
     out = tmp_path / "j2"
     argv = ["sweep", str(scenario), "--out", str(out), "--trains", ",".join(TRAINS)]
     assert main([*argv, "--speeds", SPEEDS, "--jobs", "2"]) == 0
     assert (out / "envelopes.csv").read_bytes() == reference
-    assert (out / "report.html").read_text().count("data:image/png;base64,") == 2
-    assert sorted(p.name for p in (out / "plots").iterdir()) == ["monitor-3.75.png", "monitor-7.5.png"]
+    assert (out / "report.html").read_text().count("data:image/png;base64,") == 3
+    assert (out / "report.pdf").read_bytes().startswith(b"%PDF")
+    plots = sorted(p.name for p in (out / "plots").iterdir())
+    assert plots == ["deck.png", "monitor-3.75.png", "monitor-7.5.png"]
 
 
 def test_interrupted_then_resumed_gives_the_same_table(scenario, reference, tmp_path):
@@ -136,7 +139,8 @@ def test_a_different_sweep_in_the_same_folder_is_refused(scenario, tmp_path, cap
     capsys.readouterr()
     assert main([*base, "--speeds", "210"]) == 2
     err = capsys.readouterr().err
-    assert "speeds_kmh" in err and err.strip().count("\n") == 0
+    lines = [x for x in err.strip().splitlines() if not x.startswith("railvbi: warning: ")]
+    assert "speeds_kmh" in err and len(lines) == 1  # (warnings: its dt is coarser than the rule)
     assert main([*base, "--speeds", "210", "--restart"]) == 0
     rows = json.loads((out / "envelopes.json").read_text())["rows"]
     assert [r["speed_kmh"] for r in rows] == [210.0]
@@ -292,7 +296,8 @@ def test_fast_engine_refuses_interaction_without_numba(tmp_path, monkeypatch, ca
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO)
     argv = ["sweep", str(path), "--out", str(tmp_path / "o"), "--trains", "HSLM-A1"]
-    assert main([*argv, "--speeds", "200", "--model", "interaction", "--engine", "fast"]) == 2
+    stable = ["--set", "run.integrator=generalized-alpha"]  # (Newmark with wheels: refused first)
+    assert main([*argv, "--speeds", "200", "--model", "interaction", "--engine", "fast", *stable]) == 2
     err = capsys.readouterr().err
     assert "railvbi[fast]" in err and "Traceback" not in err
     assert not (tmp_path / "o" / "analyses.jsonl").exists()
@@ -307,8 +312,8 @@ def test_a_diverging_analysis_in_a_worker_fails_the_sweep_with_its_message(tmp_p
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO)
     argv = ["sweep", str(path), "--out", str(tmp_path / "o"), "--trains", "HSLM-A1"]
-    argv += ["--speeds", "200,210", "--model", "interaction", "--jobs", "2"]
-    t0 = time.perf_counter()
+    argv += ["--speeds", "200,210", "--model", "interaction", "--jobs", "2", "--force"]
+    t0 = time.perf_counter()  # (--force: Newmark with wheel masses is refused before it runs)
     assert main([*argv, "--analysis-timeout", "300"]) == 1
     assert time.perf_counter() - t0 < 120
     err = capsys.readouterr().err

@@ -35,6 +35,8 @@ CASES = {
     "bench_checkpoints.py": "checkpointed/plain",
     "bench_recovery.py": "kill to first step after",
     "bench_creep.py": "she/rigid",
+    "bench_timestep.py": "step/fast - 1",
+    "bench_en_sweep.py": "ratio jobs 1 / jobs 2",
 }
 # shared modules, and the container benchmark (run by tests/system/test_containers.py, which
 # builds the image it needs)

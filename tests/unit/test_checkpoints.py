@@ -195,7 +195,7 @@ def test_bad_checkpoint_is_refused_in_one_line_and_nothing_changes(tmp_path, cap
     code = main(["run", str(YANG), "--out", str(tmp_path), "--set", "run.duration=0.3", "--resume"])
     err = capsys.readouterr().err
     assert code == 2, err
-    lines = err.strip().splitlines()
+    lines = errors(err)
     assert len(lines) == 1, err
     assert all(w in lines[0] for w in words), lines[0]
     assert folder_bytes(tmp_path) == before
@@ -208,7 +208,7 @@ def test_checkpoint_of_another_scenario_is_refused(tmp_path, capsys):
     before = folder_bytes(tmp_path)
     code = main(["run", str(YANG), "--out", str(tmp_path), "--set", "run.duration=0.31", "--resume"])
     err = capsys.readouterr().err
-    assert code == 2 and "another scenario" in err and len(err.strip().splitlines()) == 1, err
+    assert code == 2 and "another scenario" in err and len(errors(err)) == 1, err
     assert folder_bytes(tmp_path) == before
 
 
@@ -237,7 +237,7 @@ def test_resume_without_checkpoint_says_so(tmp_path, capsys):
     capsys.readouterr()
     code = main(["run", str(YANG), "--out", str(done), "--set", "run.duration=0.1", "--resume"])
     err = capsys.readouterr().err
-    assert code == 2 and "the run there finished" in err and len(err.strip().splitlines()) == 1, err
+    assert code == 2 and "the run there finished" in err and len(errors(err)) == 1, err
 
 
 def test_resume_of_the_fast_engine_is_refused(tmp_path, capsys):
@@ -263,3 +263,9 @@ def test_a_fresh_run_replaces_an_earlier_runs_checkpoints(tmp_path):
     assert [s for s, _ in checkpoint.step_folders(tmp_path)] == [40]
     hist = sorted(p.name for p in (tmp_path / "checkpoints" / "history").iterdir())
     assert hist == ["rows-000000000-000000041.npy"]
+
+
+def errors(err: str) -> list[str]:
+    """The lines of stderr but the plausibility warnings (the examples' dt of 1 ms is coarser
+    than the time step rule: a warning before the one line of the error)."""
+    return [x for x in err.strip().splitlines() if not x.startswith("railvbi: warning: ")]

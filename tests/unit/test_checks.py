@@ -167,12 +167,16 @@ def rules(path, *overrides) -> dict[str, str]:
 @pytest.mark.parametrize("name", sorted(p.name for p in SCENARIOS.glob("*.toml")))
 def test_the_examples_raise_no_plausibility_warning(name):
     """The example scenarios as shipped (and shortened to 0.25 s, as the tests run them) are
-    plausible: no finding, but the two the arch example documents (docs/guide/contact.md): its
-    Hertz mode has 5.8 steps per period at dt = 1 ms, and it runs at 92 % of the trailer's
-    critical speed (no yaw dampers in the preset)."""
+    plausible: no finding but their dt of 1 ms, coarser than the time step rule (their files say
+    so; tests/verification/test_timestep.py checks the rule, steel-composite-15m.toml uses it), and
+    the two the arch example documents (docs/guide/contact.md): its Hertz mode has 5.8 steps per
+    period at dt = 1 ms, and it runs at 92 % of the trailer's critical speed (no yaw dampers in the
+    preset)."""
     expected = set(DOCUMENTED.get(name, ()))
-    assert set(rules(SCENARIOS / name)) == expected
-    assert set(rules(SCENARIOS / name, "run.duration=0.25")) == expected
+    allowed = {"dt-rule"} | expected
+    for over in ([], ["run.duration=0.25"]):
+        found = set(rules(SCENARIOS / name, *over))
+        assert expected <= found <= allowed, found
 
 
 DOCUMENTED = {"arch-bridge-8-cars.toml": ("contact-steps", "critical-speed")}
@@ -346,7 +350,7 @@ def test_findings_of_a_train_preset_name_the_train_table():
     """With a [train] preset the vehicles come from the preset: a train starting on the deck is
     reported at train.position, and the presets themselves raise no finding."""
     base = {
-        "run": {"dt": 0.001, "speed": 83.0},
+        "run": {"speed": 83.0},  # run.dt chosen by the time step rule
         "bridge": {"spans": [20.0], "EI": 1e10, "mass": 1.5e4},
     }
     for preset in ("HSLM-A1", "HSLM-A10", "ICE3"):

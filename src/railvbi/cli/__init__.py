@@ -29,6 +29,7 @@ def commands() -> tuple:
         certs,
         compose,
         conformance,
+        en1991,
         modes,
         plot,
         replay,
@@ -38,7 +39,20 @@ def commands() -> tuple:
     )
     from railvbi.cli import run as run_cmd
 
-    return (run_cmd, modes, bridge, plot, replay, service, sweep, train, compose, certs, conformance)
+    return (
+        run_cmd,
+        modes,
+        bridge,
+        plot,
+        replay,
+        service,
+        sweep,
+        en1991,
+        train,
+        compose,
+        certs,
+        conformance,
+    )
 
 
 def build_parser():

@@ -77,12 +77,14 @@ def run(args) -> int:
     types = report["bridge"].get("mode_types") or [""] * len(report["bridge"]["frequencies_hz"])
     for i, (f, kind) in enumerate(zip(report["bridge"]["frequencies_hz"], types, strict=True), 1):
         print(f"  mode {i:2d}  {f:10.4f} Hz  {kind}".rstrip())
-    for v in report["vehicles"]:
-        print(f"vehicle{v['index']} ({v['kind']}), wheels held on a rigid rail:")
+    for names, v in _groups(report["vehicles"]):
         if not v["modes"]:
-            print(
-                "  its own process's model: not known here" if v["kind"] == "external" else "  no DOFs"
-            )
+            if v["kind"] == "external":
+                print(f"{names} (external): its own process's model: not known here")
+            else:
+                print(f"{names} ({v['kind']}): no DOFs")
+            continue
+        print(f"{names} ({v['kind']}), wheels held on a rigid rail:")
         for m in v["modes"]:
             print(f"  {m['frequency_hz']:10.4f} Hz  {m['dominant_dof']}")
     for h in report.get("hunting", []):
@@ -98,3 +100,22 @@ def run(args) -> int:
                 f"(margin {h['margin_m_s']:.2f} m/s)"
             )
     return 0
+
+
+def _groups(vehicles: list[dict]) -> list[tuple[str, dict]]:
+    """Identical vehicles (same kind and modes) as one entry: ("vehicle0-49 (50 vehicles)", v)."""
+    groups: dict[str, list[dict]] = {}
+    for v in vehicles:
+        key = json.dumps([v["kind"], v["modes"]], sort_keys=True)
+        groups.setdefault(key, []).append(v)
+    out = []
+    for vs in groups.values():
+        idx = [v["index"] for v in vs]
+        if len(idx) == 1:
+            names = f"vehicle{idx[0]}"
+        elif idx == list(range(idx[0], idx[-1] + 1)):
+            names = f"vehicle{idx[0]}-{idx[-1]} ({len(idx)} identical vehicles)"
+        else:
+            names = f"vehicles {', '.join(map(str, idx))} ({len(idx)} identical)"
+        out.append((names, vs[0]))
+    return out

@@ -145,7 +145,10 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
             raise ScenarioError(file, key, "missing required section")
     if "vehicles" not in raw and "train" not in raw:
         raise ScenarioError(file, "vehicles", "missing required section (or a [train] preset)")
-    run = validate_table(raw["run"], RUN, "run", file)
+    run_raw = raw["run"]
+    if isinstance(run_raw, dict) and run_raw.get("dt") == "auto":  # as left out: the rule's step
+        run_raw = {k: v for k, v in run_raw.items() if k != "dt"}
+    run = validate_table(run_raw, RUN, "run", file)
     b_kind = raw["bridge"].get("kind") if isinstance(raw["bridge"], dict) else None
     if b_kind in BRIDGE_KINDS_3D:
         from railvbi.scenario.bridges import BridgeSpecError, frame_length, validate_frame
@@ -286,6 +289,10 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
 
     contact = _validate_contact(raw.get("contact", {}), vehicles, run, file)
     sc = Scenario(file, raw, run, bridge, tuple(vehicles), irr, tuple(mons), base_dir, (), contact)
+    run["dt_rule"] = None
+    if run["dt"] is None:  # chosen by the rule (scenario/timestep.py), stated in summary.json
+        run["dt_rule"] = _chosen_dt(sc)
+        run["dt"] = run["dt_rule"]["dt"]
     _check_buildable(sc)
     return sc
 
@@ -311,6 +318,22 @@ def _check_external(v: dict, prefix: str, file: str) -> None:
     names = v["dof_names"]
     if names is not None and len(names) != v["n_dof"]:
         raise ScenarioError(file, f"{prefix}.dof_names", f"{len(names)} names for n_dof = {v['n_dof']}")
+
+
+def _chosen_dt(sc: Scenario) -> dict:
+    """The time step rule of ``sc`` (``run.dt`` left out) as summary.json states it."""
+    from railvbi.scenario.timestep import time_step_rule
+
+    try:
+        with np.errstate(all="raise"):
+            rule = time_step_rule(sc)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        raise ScenarioError(
+            sc.path,
+            "run.dt",
+            f"cannot be chosen: the bridge's frequencies cannot be computed ({exc}); give run.dt",
+        ) from None
+    return {**rule.to_json(), "source": "rule"}
 
 
 def _validate_contact(table, vehicles: list[dict], run: dict, file: str) -> dict:

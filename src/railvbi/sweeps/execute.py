@@ -40,7 +40,7 @@ from railvbi.sweeps.output import table_columns, write_atomic, write_table
 def run_analysis(ctx: Context, analysis: Analysis) -> dict:
     """Run one analysis with the context's engine; returns {"key", "row", "wall_s"}."""
     t0 = time.perf_counter()
-    sc = analysis_scenario(ctx, analysis)
+    sc = analysis_scenario(ctx, analysis).with_deck()  # the envelope is deck-wide
     label = f"{analysis.train}@{speed_label(analysis.speed_kmh)}kmh"
     resumed = None
     if ctx.checkpoints is not None and ctx.engine == "step":
@@ -48,10 +48,11 @@ def run_analysis(ctx: Context, analysis: Analysis) -> dict:
     else:
         response, cps = ENGINES[ctx.engine](sc), None
     row = envelope(ctx, analysis, sc, response)
+    row["dt"] = sc.run["dt"]
     if ctx.histories is not None and response.result is not None:
-        from railvbi.analysis.results import write_results
+        from railvbi.analysis.results import without_deck, write_results
 
-        write_results(Path(ctx.histories) / label, response.result)
+        write_results(Path(ctx.histories) / label, without_deck(response.result))
     if cps is not None:  # the analysis is done (the parent logs it): its checkpoints go
         cps.finish()
         with contextlib.suppress(OSError):
@@ -177,7 +178,7 @@ def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> Non
     """The checks of a run (:func:`railvbi.analysis.checks.preflight`) on each train's slowest and
     fastest analysis; each warning once. The fast engine is checked for plausibility only (the
     work estimate is the step engine's)."""
-    from railvbi.analysis.checks import preflight
+    from railvbi.analysis.checks import check_integrator, preflight
     from railvbi.analysis.plausibility import Implausible, plausibility
     from railvbi.analysis.work import DEFAULT_LIMITS, WorkRefused, estimate_work
 
@@ -192,6 +193,7 @@ def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> Non
     for t in trains:
         for v in sorted({min(speeds), max(speeds)}):
             sc = analysis_scenario(ctx0, Analysis(0, t, v))
+            check_integrator(sc, force, once)
             x0 = min(float(tv.contact_x0.min()) for tv in sc.build_train().vehicles)
             if not x0 < sc.bridge_length:  # the run lasts until the last axle has left the bridge
                 raise SweepError(
@@ -240,6 +242,7 @@ def run_sweep(
     force: bool = False,
     strict: bool = False,
     warn: Callable[[str], None] | None = None,
+    verify_dt: bool = False,
 ) -> SweepResult:
     """Run (or resume) the sweep of ``trains`` x ``speeds`` [km/h] on a scenario into ``out``.
 
@@ -249,7 +252,8 @@ def run_sweep(
 
     First the checks of a run (docs/guide/checks.md) on each train's slowest and fastest analysis:
     plausibility warnings to ``warn`` once each (errors if ``strict``), and an analysis that does
-    not fit refused unless ``force`` (:func:`_preflight`).
+    not fit refused unless ``force`` (:func:`_preflight`). ``verify_dt``: rerun the governing
+    analyses at dt / 2 (:func:`verify_time_step`), in envelopes.json ``sweep.verify_dt``.
     """
     from railvbi.scenario import trainsets
 
@@ -293,14 +297,21 @@ def run_sweep(
     ctx0 = Context(base.raw, base.path, str(base.base_dir), model, (), 0.0, 0.0, {})
     # every train must build on this scenario (model offered, HSLM-B span): fail before running
     firsts = {t: analysis_scenario(ctx0, Analysis(0, t, speeds[0])) for t in trains}
-    _preflight(ctx0, trains, speeds, engine, force=force, strict=strict, warn=warn)
+    kept: list[str] = []  # every warning of the sweep goes to envelopes.json and the report
+
+    def keep(text: str) -> None:
+        kept.append(text)
+        if warn is not None:
+            warn(text)
+
+    _preflight(ctx0, trains, speeds, engine, force=force, strict=strict, warn=keep)
     from railvbi.analysis.state_guard import modes_error, numerics
 
     with numerics(modes_error(base)):  # the bridge's modes and the static companion: before any analysis
         freqs = bridge_frequencies(base, 3)
         cutoff = en1991.acceleration_cutoff(freqs)
         check_resolution(base, speeds, cutoff)
-        static = {t: static_envelope(sc) for t, sc in firsts.items()}
+        static = {t: static_envelope(sc.with_deck()) for t, sc in firsts.items()}
     track_form = base.bridge.get("track_form", "ballasted")
     limit = en1991.DECK_ACCELERATION_LIMITS[track_form]
     spec = definition(base, overrides, trains, model, speeds, engine)
@@ -379,9 +390,34 @@ def run_sweep(
         )
         for t in trains
     }
-    warnings = [w for t in trains for w in sweep_warnings(t, res_by_train[t], speeds)]
+    warnings = kept + [w for t in trains for w in sweep_warnings(t, res_by_train[t], speeds)]
+    from railvbi.analysis.reports import dt_statement
+    from railvbi.standards.criteria import to_json
+
+    criteria = sweep_criteria(rows, limit, track_form)
+    if not base.is_3d:  # EN 1991-2 6.4.6.5(3): against Phi_2 x LM71 (2D beams)
+        from railvbi.analysis.en1991_check import enhancement_criterion, lm71_static
+        from railvbi.standards import lm71
+
+        L = float(max(base.bridge["spans"]))
+        y71 = lm71_static(base)["deflection"]
+        enh = enhancement_criterion(rows, y71, L, freqs[0], lm71.phi2(L))
+        if enh is not None:
+            criteria.append(enh)
+    from railvbi.standards.criteria import verdict as overall
+
     meta = {
         **spec,
+        "date_utc": _now_utc(),
+        "criteria": to_json(criteria),
+        "verdict": overall(criteria),
+        "inputs": _inputs(base),
+        "dt": base.run["dt"],
+        "dt_rule": dt_statement(base),
+        "deck_envelope": (
+            f"every monitor and {len(base.deck_points)} deck points (Scenario.deck_points: at "
+            "least 40 intervals per span, at most 0.5 m apart)"
+        ),
         "frequencies_hz": list(freqs),
         "acceleration_cutoff_hz": cutoff,
         "filter": en1991.FILTER_STATEMENT,
@@ -397,6 +433,8 @@ def run_sweep(
         "warnings": warnings,
         "monitors": [m.label for m in base.monitors],
     }
+    if verify_dt:
+        meta["verify_dt"] = verify_time_step(ctx, analyses, rows)
     write_table(out, rows, meta)
     result = SweepResult(rows, meta, out, len(todo), walls)
     if report:
@@ -404,6 +442,123 @@ def run_sweep(
 
         write_report(out, rows, meta)
     return result
+
+
+def governing_analyses(rows: list[dict]) -> list[int]:
+    """Rows whose verdict governs: per train the largest deck-wide filtered peak and the one
+    nearest the limit (its smallest |margin|), in sweep order."""
+    picks: set[int] = set()
+    by_train: dict[str, list[int]] = {}
+    for i, r in enumerate(rows):
+        by_train.setdefault(r["train"], []).append(i)
+    for idx in by_train.values():
+        picks.add(max(idx, key=lambda i: rows[i]["az_filt_max"]))
+        picks.add(min(idx, key=lambda i: abs(rows[i]["az_margin"])))
+    return sorted(picks)
+
+
+def verify_time_step(ctx: Context, analyses, rows: list[dict]) -> dict:
+    """Rerun the governing analyses (:func:`governing_analyses`) at half their step and report
+    the change of each governing peak (the deck-wide filtered deck acceleration): a verdict is
+    dt-sensitive when its peak lies within that change of the limit (|peak - limit| <= |change|)
+    or flips at dt / 2."""
+    import dataclasses
+
+    cases = []
+    for i in governing_analyses(rows):
+        row = rows[i]
+        raw = apply_overrides(ctx.raw, [f"run.dt={row['dt'] / 2!r}"], ctx.file)
+        half = run_analysis(dataclasses.replace(ctx, raw=raw, histories=None), analyses[i])["row"]
+        a, b = row["az_filt_max"], half["az_filt_max"]
+        change = b - a
+        sensitive = abs(a - ctx.limit) <= abs(change) or row["az_check"] != half["az_check"]
+        cases.append(
+            {
+                "train": row["train"],
+                "speed_kmh": row["speed_kmh"],
+                "dt": row["dt"],
+                "az_filt_max": a,
+                "az_filt_max_half_dt": b,
+                "change": change,
+                "relative_change": change / a if a > 0 else 0.0,
+                "az_check": row["az_check"],
+                "az_check_half_dt": half["az_check"],
+                "dt_sensitive": bool(sensitive),
+            }
+        )
+    worst = max((abs(c["relative_change"]) for c in cases), default=0.0)
+    return {
+        "rule": "governing analyses (per train: the largest peak and the one nearest the limit) "
+        "rerun at dt / 2; dt-sensitive: |peak - limit| <= |change at dt / 2|, or the check flips",
+        "cases": cases,
+        "max_relative_change": worst,
+        "dt_sensitive": [f"{c['train']}@{c['speed_kmh']:g}" for c in cases if c["dt_sensitive"]],
+    }
+
+
+def _now_utc() -> str:
+    import datetime
+
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+
+
+def _inputs(sc: Scenario) -> dict:
+    """The bridge's inputs that the report states (span, EI, mass, mesh, track form)."""
+    keys = ("kind", "spans", "EI", "mass", "elements_per_span", "modal_modes", "track_form")
+    return {k: sc.bridge[k] for k in keys if k in sc.bridge}
+
+
+def sweep_criteria(rows: list[dict], limit: float, track_form: str) -> list:
+    """The criteria of a sweep (standards.criteria): the deck acceleration at its governing
+    analysis (the largest deck-wide filtered peak: train, speed, position), and comfort b_v at
+    the largest car-body acceleration (not assessed for moving forces)."""
+    from railvbi.analysis.verdict import COMFORT_SOURCE, DECK_SOURCE
+    from railvbi.standards.criteria import Criterion, not_assessed
+
+    gov = max(rows, key=lambda r: r["az_filt_max"])
+    n_fail = sum(r["az_check"] == "fail" for r in rows)
+    bodies = [r for r in rows if r.get("carbody_az_max") is not None]
+    comfort_title = "peak car-body vertical acceleration b_v (passenger comfort, very good)"
+    if bodies:
+        worst = max(bodies, key=lambda r: r["carbody_az_max"])
+        comfort = Criterion(
+            "comfort_bv",
+            comfort_title,
+            float(worst["carbody_az_max"]),
+            en1991.COMFORT_LEVELS[0][1],
+            "m/s^2",
+            "EN 1990 A2.4.4.3.2",
+            COMFORT_SOURCE,
+            governing={"train": worst["train"], "speed_kmh": worst["speed_kmh"]},
+            reason=f"comfort level reached: {worst['comfort']} (unfiltered)",
+        )
+    else:
+        comfort = not_assessed(
+            "comfort_bv",
+            comfort_title,
+            "m/s^2",
+            "EN 1990 A2.4.4.3.2",
+            COMFORT_SOURCE,
+            "the trains are moving forces (no car body): --model sprung_mass / car2d to assess it",
+        )
+    return [
+        comfort,
+        Criterion(
+            "deck_acceleration",
+            f"peak vertical deck acceleration ({track_form.replace('_', ' ')} track)",
+            float(gov["az_filt_max"]),
+            limit,
+            "m/s^2",
+            "EN 1990 A2.4.4.2.1(4)P",
+            DECK_SOURCE,
+            governing={
+                "train": gov["train"],
+                "speed_kmh": gov["speed_kmh"],
+                "x_m": gov["az_filt_max_x"],
+            },
+            reason=f"{n_fail} of {len(rows)} analyses fail; EN-filtered, deck-wide maximum",
+        ),
+    ][::-1]  # the deck acceleration first
 
 
 def _fields_after_raw(sc: Scenario) -> tuple:

@@ -1,11 +1,14 @@
 """Plots against speed and the self-contained HTML report of a sweep (``railvbi sweep``).
 
-Per monitor X (``plots/monitor-<X>.png``): peak deck displacement (and the static companion as a
+Over the whole deck (``plots/deck.png``, the deck-wide columns) and per monitor X
+(``plots/monitor-<X>.png``): peak deck displacement (and the static companion as a
 reference line per train), peak EN-filtered deck acceleration with the EN 1990 limit, and the
 dynamic enhancement uz_max / uz_stat; resonance speeds v = f1 lambda / i of each train marked as
 dotted vertical lines in its colour. For interaction models ``plots/vehicles.png``: peak car-body
 acceleration against the EN 1990 comfort levels and the wheel-force ratios. ``report.html``
-embeds the plots (base64 PNG), the sweep definition, the warnings and the table.
+embeds the plots (base64 PNG), the verdict (:func:`verdict_lines`), the sweep definition, the
+warnings and the table (a unit on every column); ``report.pdf`` (matplotlib's PDF backend) holds
+the verdict and the plots.
 
 matplotlib's object API on the Agg canvas (no pyplot); imported by the sweep only at the end.
 """
@@ -45,9 +48,11 @@ def _mark_resonances(ax, meta: dict, color: dict, v_lo: float, v_hi: float) -> N
                 ax.axvline(r["speed_kmh"], color=color[train], ls=":", lw=0.9, alpha=0.8)
 
 
-def monitor_figure(rows: list[dict], meta: dict, label: str) -> Figure:
+def monitor_figure(rows: list[dict], meta: dict, label: str | None) -> Figure:
     """Peak displacement, filtered acceleration (with the limit) and enhancement at monitor
-    ``label`` against speed, one line per train."""
+    ``label`` (None: the whole deck, the deck-wide columns) against speed, one line per train."""
+    at = f"@{label}" if label is not None else ""
+    where = f"at x = {label} m" if label is not None else "over the whole deck"
     groups = _by_train(rows)
     color = dict(zip(groups, _colors(len(groups)), strict=True))
     fig = Figure(figsize=(10, 10), dpi=DPI)
@@ -57,16 +62,12 @@ def monitor_figure(rows: list[dict], meta: dict, label: str) -> Figure:
     lo, hi = min(speeds), max(speeds)
     for train, rs in groups.items():
         v = [r["speed_kmh"] for r in rs]
-        ax_u.plot(
-            v, [1e3 * r[f"uz_max@{label}"] for r in rs], "-o", ms=2.5, color=color[train], label=train
-        )
-        ax_u.axhline(1e3 * rs[0][f"uz_stat@{label}"], color=color[train], ls="--", lw=0.8)
-        ax_a.plot(
-            v, [r[f"az_filt_max@{label}"] for r in rs], "-o", ms=2.5, color=color[train], label=train
-        )
+        ax_u.plot(v, [1e3 * r[f"uz_max{at}"] for r in rs], "-o", ms=2.5, color=color[train], label=train)
+        ax_u.axhline(1e3 * rs[0][f"uz_stat{at}"], color=color[train], ls="--", lw=0.8)
+        ax_a.plot(v, [r[f"az_filt_max{at}"] for r in rs], "-o", ms=2.5, color=color[train], label=train)
         ax_e.plot(
             v,
-            [r[f"enhancement@{label}"] or 0.0 for r in rs],
+            [r[f"enhancement{at}"] or 0.0 for r in rs],
             "-o",
             ms=2.5,
             color=color[train],
@@ -80,7 +81,7 @@ def monitor_figure(rows: list[dict], meta: dict, label: str) -> Figure:
         _mark_resonances(ax, meta, color, lo, hi)
         ax.grid(True, alpha=0.4)
     ax_u.set_ylabel("max |u$_z$| [mm]")
-    ax_u.set_title(f"Peak deck displacement at x = {label} m (dashed: static companion)")
+    ax_u.set_title(f"Peak deck displacement {where} (dashed: static companion)")
     ax_a.set_ylabel("max |a$_z$| filtered [m/s²]")
     ax_a.set_title(f"Peak deck acceleration, filtered at {meta['acceleration_cutoff_hz']:.4g} Hz")
     ax_e.set_ylabel("u$_{dyn}$ / u$_{stat}$ [-]")
@@ -154,21 +155,124 @@ def _safe(label: str) -> str:
 
 
 def write_report(out: Path, rows: list[dict], meta: dict) -> list[Path]:
-    """plots/*.png and report.html in ``out``; returns the written paths."""
+    """plots/*.png, report.html and report.pdf in ``out`` (each figure drawn once, saved as PNG
+    and into the PDF); returns the written paths."""
     out = Path(out)
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
-    images: list[tuple[str, bytes]] = []
+    figures: list[tuple[str, Figure]] = [("deck.png", monitor_figure(rows, meta, None))]
     for label in meta["monitors"]:
-        images.append((f"monitor-{_safe(label)}.png", _png(monitor_figure(rows, meta, label))))
+        figures.append((f"monitor-{_safe(label)}.png", monitor_figure(rows, meta, label)))
     fig = vehicles_figure(rows, meta)
     if fig is not None:
-        images.append(("vehicles.png", _png(fig)))
+        figures.append(("vehicles.png", fig))
+    images = [(name, _png(f)) for name, f in figures]
     written = []
     for name, data in images:
         written.append(_atomic_bytes(plots / name, data))
     written.append(_atomic_bytes(out / "report.html", _html(rows, meta, images).encode()))
+    written.append(_atomic_bytes(out / "report.pdf", _pdf(rows, meta, [f for _, f in figures])))
     return written
+
+
+UNITS = (  # column name prefix -> unit (every column of the table has one)
+    ("uz_", "m"),
+    ("az_limit", "m/s²"),
+    ("az_margin", "m/s²"),
+    ("az_check", "-"),
+    ("az_filt_max_x", "m"),
+    ("uz_max_x", "m"),
+    ("az_", "m/s²"),
+    ("enhancement", "-"),
+    ("speed_kmh", "km/h"),
+    ("speed_m_s", "m/s"),
+    ("steps", "-"),
+    ("dt", "s"),
+    ("carbody_az_max", "m/s²"),
+    ("comfort", "-"),
+    ("wheel_", "-"),
+    ("train", "-"),
+    ("model", "-"),
+)
+
+
+def unit(column: str) -> str:
+    """The unit of a table column (``-``: dimensionless or text)."""
+    return next((u for prefix, u in UNITS if column.startswith(prefix)), "-")
+
+
+def verdict_lines(rows: list[dict], meta: dict) -> list[str]:
+    """The report's statement in lines of text: the governing case of each criterion, the
+    inputs, damping, dt and its rule, engine, version, date, and the warnings."""
+    lines = [f"Verdict: {meta.get('verdict', 'not assessed')}"]
+    for c in meta.get("criteria", []):
+        g = c["governing"]
+        where = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in g.items())
+        value = "not assessed" if c["value"] is None else f"{c['value']:.4g} {c['unit']}"
+        limit = "" if c["limit"] is None else f" (limit {c['limit']:g} {c['unit']}, {c['check']})"
+        lines.append(f"{c['title']}: {value}{limit}; governing: {where}; {c['clause']}; {c['reason']}")
+    gov_e = max(rows, key=lambda r: r.get("enhancement") or 0.0)
+    lines.append(
+        f"largest dynamic enhancement uz_max / uz_stat (deck-wide): {gov_e.get('enhancement') or 0:.4g} "
+        f"({gov_e['train']} at {gov_e['speed_kmh']:g} km/h, uz_max at x = {gov_e['uz_max_x']:g} m)"
+    )
+    inp = meta.get("inputs", {})
+    lines.append("inputs: " + ", ".join(f"{k} = {v}" for k, v in inp.items()))
+    lines.append(f"damping: {meta['damping']}")
+    rule = meta.get("dt_rule", {})
+    lines.append(
+        f"dt = {meta.get('dt', 0):g} s ({rule.get('source', 'given')}); "
+        f"rule: {rule.get('statement', '')}"
+    )
+    lines.append(f"deck envelope: {meta.get('deck_envelope', '')}")
+    lines.append(
+        f"engine: {meta['engine']}; railvbi {meta['railvbi_version']}; date (UTC): "
+        f"{meta.get('date_utc', '')}; scenario sha256 {meta['scenario_sha256'][:16]}"
+    )
+    check = meta.get("verify_dt")
+    if check is not None:
+        lines.append(
+            f"--verify-dt: {len(check['cases'])} governing analyses rerun at dt / 2; largest change "
+            f"of a governing peak {100 * check['max_relative_change']:.3g}%; dt-sensitive verdicts: "
+            + (", ".join(check["dt_sensitive"]) or "none")
+        )
+        for c in check["cases"]:
+            lines.append(
+                f"    {c['train']} at {c['speed_kmh']:g} km/h: {c['az_filt_max']:.4g} m/s^2 at dt = "
+                f"{c['dt']:g} s, {c['az_filt_max_half_dt']:.4g} at dt / 2 "
+                f"({100 * c['relative_change']:+.3g}%){' dt-sensitive' if c['dt_sensitive'] else ''}"
+            )
+    for w in meta.get("warnings", []):
+        lines.append(f"warning: {w}")
+    return lines
+
+
+def _pdf(rows: list[dict], meta: dict, figures: list[Figure]) -> bytes:
+    """report.pdf (matplotlib's PDF backend): a page of the statement (verdict_lines), then the
+    plots (``figures``)."""
+    import textwrap
+
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    buf = io.BytesIO()
+    with PdfPages(buf, metadata={"Title": f"railvbi sweep {Path(meta['scenario']).name}"}) as pdf:
+        lines: list[str] = [f"Dynamic analysis: {Path(meta['scenario']).name}", ""]
+        for text in verdict_lines(rows, meta):
+            lines += textwrap.wrap(text, 110, subsequent_indent="    ")
+        for start in range(0, len(lines), 60):
+            fig = Figure(figsize=(8.27, 11.69))
+            fig.text(
+                0.06,
+                0.96,
+                "\n".join(lines[start : start + 60]),
+                va="top",
+                family="monospace",
+                fontsize=7,
+            )
+            pdf.savefig(fig)
+        for f in figures:
+            pdf.savefig(f)
+    return buf.getvalue()
 
 
 def _html(rows: list[dict], meta: dict, images) -> str:
@@ -205,6 +309,9 @@ def _html(rows: list[dict], meta: dict, images) -> str:
         f"<li>analyses failing the deck acceleration check: {len(fails)} of {len(rows)}</li>",
         "</ul>",
     ]
+    parts.append("<h2>Verdict</h2><ul>")
+    parts += [f"<li>{esc(line)}</li>" for line in verdict_lines(rows, meta)]
+    parts.append("</ul>")
     if meta.get("warnings"):
         parts.append("<h2>Warnings</h2><ul>")
         parts += [f"<li class='warn'>{esc(w)}</li>" for w in meta["warnings"]]
@@ -215,7 +322,11 @@ def _html(rows: list[dict], meta: dict, images) -> str:
         parts.append(
             f"<p><img alt='{esc(name)}' src='data:image/png;base64,{b64}' style='max-width:100%'></p>"
         )
-    parts.append("<h2>Table</h2><table><tr>" + "".join(f"<th>{esc(c)}</th>" for c in cols) + "</tr>")
+    parts.append(
+        "<h2>Table</h2><table><tr>"
+        + "".join(f"<th>{esc(c)} [{esc(unit(c))}]</th>" for c in cols)
+        + "</tr>"
+    )
     for r in rows:
         cls = " class='fail'" if r.get("az_check") == "fail" else ""
         parts.append(f"<tr{cls}>" + "".join(f"<td>{cell(r.get(c))}</td>" for c in cols) + "</tr>")
