@@ -177,9 +177,12 @@ def test_arch_every_wheel_step_is_within_friction_and_lifted_wheels_carry_nothin
     tan_d = np.tan(np.radians(70.0))
     nadal = (tan_d - MU) / (1 + MU * tan_d)
     assert res.summary["contact"]["flange"]["nadal_limit"] == pytest.approx(nadal, rel=1e-10)
-    ids = [c["id"] for c in res.summary["criteria"]]
-    assert ids == ["Y/Q", "sum_Y", "dQ/Q0"]
-    assert all(c["source"] and c["clause"] and c["limit"] is not None for c in res.summary["criteria"])
+    # the running-safety criteria follow the bridge's EN criteria in the run's one list
+    safety = [c for c in res.summary["criteria"] if c["id"] in ("Y/Q", "sum_Y", "dQ/Q0")]
+    assert [c["id"] for c in safety] == ["Y/Q", "sum_Y", "dQ/Q0"]
+    assert res.summary["criteria"][-3:] == safety
+    assert res.summary["criteria"][0]["id"] == "deck_acceleration"
+    assert all(c["source"] and c["clause"] and c["limit"] is not None for c in safety)
     assert set(res.summary["contact"]["running_safety_raw"]) == {"Y/Q_raw", "sum_Y_raw_kN", "dQ/Q0_raw"}
     # railvbi plot: wheels.png gains the processed curves and a sum Y panel
     from railvbi.analysis.plotting import figures
