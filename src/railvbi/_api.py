@@ -124,6 +124,7 @@ def run(
     strict: bool = False,
     force: bool = False,
     out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
 ) -> RunResult:
     """Run a scenario in this process, as ``railvbi run`` does; return its result.
 
@@ -132,7 +133,10 @@ def run(
     ``pip install 'railvbi[fast]'``). The checks before a run apply: plausibility warnings
     (:class:`RailvbiWarning`, kept in ``result.warnings``; errors with ``strict``) and the work
     guard (:class:`~railvbi.analysis.work.WorkRefused` unless ``force``). ``out``: also write the
-    output folder (histories.csv, summary.json, scenario.toml), as the command does.
+    output folder (histories.csv, summary.json, scenario.toml), as the command does, with its
+    checkpoints (``run.checkpoint_every`` / ``run.checkpoint_seconds``, docs/guide/checkpoints.md);
+    ``resume``: continue from the last checkpoint in ``out``, as ``railvbi run --resume`` does
+    (``force``: also one of another version or numerical environment).
 
     The result (:class:`~railvbi.analysis.results.RunResult`): ``result["bridge.uz@12.5"]`` a
     history column as a numpy array (``result.columns`` their names, ``result.t`` the time),
@@ -156,20 +160,32 @@ def run(
         from railvbi.fast import interaction
 
         interaction.check_applicable(sc)
+    if resume and (out is None or engine != "step"):
+        raise InputError("resume: needs out (the folder of the checkpoints) and engine 'step'")
     if out is not None:
         check_output_dir(out, "out")
+    if resume:  # a folder with nothing to resume is named before the checks and the models
+        from railvbi.analysis.checkpoint import last_checkpoint_folder
+
+        last_checkpoint_folder(out)
     kept: list[str] = []
+    cps = None
     preflight(sc, force=force, strict=strict, warn=_warn_into(kept), out_dir=out)
     if engine == "fast":
         from railvbi.analysis import fast_run
 
         result = fast_run.run(sc)
     else:
-        result = run_scenario(sc, solver)
+        from railvbi.analysis.checkpoint import Options
+
+        cps = None if out is None else Options(Path(out), resume=resume, force=force)
+        result = run_scenario(sc, solver, checkpoints=cps)
     result = dataclasses.replace(result, scenario=sc, warnings=[*result.warnings, *kept])
     result.summary["warnings"] = list(result.warnings)  # kept in summary.json
     if out is not None:
         write_results(out, result, scenario=sc)
+        if cps is not None:
+            cps.finish()  # the results are written: the checkpoints go
     return result
 
 

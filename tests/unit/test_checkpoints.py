@@ -269,3 +269,25 @@ def errors(err: str) -> list[str]:
     """The lines of stderr but the plausibility warnings (the examples' dt of 1 ms is coarser
     than the time step rule: a warning before the one line of the error)."""
     return [x for x in err.strip().splitlines() if not x.startswith("railvbi: warning: ")]
+
+
+def test_the_python_api_resumes_as_the_command_does(tmp_path):
+    """railvbi.run(..., out=DIR, resume=True) after an interruption at step 130 (last checkpoint
+    of step 120): the histories and the summary (timings aside) of the uninterrupted run; the
+    checkpoints removed once the results are written; without a checkpoint, the command's one
+    error; resume without out refused."""
+    import railvbi
+    from railvbi.errors import InputError
+
+    over = ["run.duration=0.3"]
+    ref = railvbi.run(YANG, over)
+    out = tmp_path / "out"
+    interrupted(YANG, over, out, at=130)
+    res = railvbi.run(YANG, over, out=out, resume=True)
+    assert format_csv(res.columns, res.data) == format_csv(ref.columns, ref.data)
+    assert without_timings(res.summary) == without_timings(ref.summary)
+    assert (out / "histories.csv").is_file() and not (out / checkpoint.CHECKPOINT_DIR).exists()
+    with pytest.raises(CheckpointError):
+        railvbi.run(YANG, over, out=tmp_path / "empty", resume=True)
+    with pytest.raises(InputError, match="resume: needs out"):
+        railvbi.run(YANG, over, resume=True)
