@@ -69,7 +69,9 @@ def test_rule_on_the_15m_span_matches_the_hand_calculation():
     assert rule["governing"] == "cut-off" and rule["source"] == "rule"
     assert rule["cutoff_hz"] == pytest.approx(9 * f1, rel=2e-3)
     assert sc.run["dt"] == pytest.approx(0.25e-3, rel=1e-9)
-    assert 1.0 / (80 * rule["cutoff_hz"]) == pytest.approx(0.2568e-3, rel=1e-3)
+    # the chosen step is 1 / (80 f_cut-off) rounded down to two significant digits
+    exact = 1.0 / (80 * rule["cutoff_hz"])
+    assert sc.run["dt"] == pytest.approx(math.floor(exact / 1e-5) * 1e-5, rel=1e-9)
     assert "80 steps per period of the EN cut-off" in rule["statement"]
 
 
