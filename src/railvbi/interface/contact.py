@@ -184,6 +184,26 @@ class CreepInterface:
             return self.spin_forces(N, xi)[:3]
         xi = np.asarray(xi, float).reshape(-1, 2)
         w, fl, f0w, N0w = self._split
+        if self._blocks is not None:  # every vehicle its wheels, then its flange pairs: slices
+            nv, n_w, n_p = self._blocks
+            N3, xi3 = np.asarray(N, float).reshape(nv, n_p), xi.reshape(nv, n_p, 2)
+            Tw, dxw, dNw = saturated_creep_forces(
+                N3[:, :n_w].reshape(-1),
+                xi3[:, :n_w].reshape(-1, 2),
+                f0w,
+                N0w,
+                self.mu,
+                self.saturation,
+                self.polach,
+            )
+            Tf, dxf = flange_forces(xi3[:, n_w:], self.flange_clearance, self.flange_stiffness)
+            T = np.empty((nv, n_p, 2))
+            T[:, :n_w], T[:, n_w:] = Tw.reshape(nv, n_w, 2), Tf
+            dxi = np.empty((nv, n_p, 2, 2))
+            dxi[:, :n_w], dxi[:, n_w:] = dxw.reshape(nv, n_w, 2, 2), dxf
+            dN = np.zeros((nv, n_p, 2))
+            dN[:, :n_w] = dNw.reshape(nv, n_w, 2)
+            return T.reshape(-1), dxi.reshape(-1, 2, 2), dN.reshape(-1, 2)
         if fl.size == 0:
             T, dxi, dN = saturated_creep_forces(
                 N, xi, self.f0, self.N0, self.mu, self.saturation, self.polach
@@ -216,6 +236,25 @@ class CreepInterface:
         if fl.size:
             T[fl], dxi[fl] = flange_forces(xi[fl], self.flange_clearance, self.flange_stiffness)
         return T.ravel(), dxi, dN, dphi
+
+    @functools.cached_property
+    def _blocks(self) -> tuple[int, int, int] | None:
+        """(n_v, n_w, n_p) if the (pseudo-)wheels are n_v vehicles' blocks of n_p, each its n_w
+        wheels and then its flange pairs (no spin): ``forces`` then takes slices, not indices."""
+        if self.spin or self.flange is None or not self.flange.any():
+            return None
+        sizes = {(t.stop - t.start) // 2 for t in self.slices if t is not None}
+        if len(sizes) != 1:
+            return None
+        n_p = sizes.pop()
+        nv, rest = divmod(self.flange.size, n_p)
+        blocks = self.flange.reshape(nv, n_p) if not rest else None
+        if blocks is None or not (blocks == blocks[0]).all():
+            return None
+        n_w = int(np.argmax(blocks[0])) if blocks[0].any() else n_p
+        if blocks[0, :n_w].any() or not blocks[0, n_w:].all():
+            return None
+        return nv, n_w, n_p
 
     @functools.cached_property
     def _split(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -519,6 +558,14 @@ def build_contact_law(
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _upper(n: int) -> np.ndarray:
+    """The upper triangle (diagonal included) of an n x n matrix as a boolean mask (read only)."""
+    mask = np.triu(np.ones((n, n), bool))
+    mask.flags.writeable = False
+    return mask
+
+
 def solve_contact(
     law: ContactLaw,
     FV: np.ndarray,
@@ -544,15 +591,16 @@ def solve_contact(
     are set to the solution, and u^f and delta include the contact displacements F_VT T.
     ``track`` (rail-pad damping, ``law.damped``): the track layer's state, moved on to this step.
     """
+    upper = _upper(FV.shape[0])
     if symmetric:
         F = FV + FB
         # Only the upper triangle counts (as for LAPACK's Cholesky): a distributed bridge sends
         # the upper triangle of F^B, and its round-off asymmetry must not change a bit of the result.
-        F = np.triu(F) + np.triu(F, 1).T
+        F = np.where(upper, F, F.T)
     else:  # F^V is not symmetric (creep): only F^B is rebuilt from its upper triangle
-        upper = np.triu(FB)
-        F = FV + (upper + np.triu(upper, 1).T)
-    A = F + np.diag(law.compliance)
+        F = FV + np.where(upper, FB, FB.T)
+    A = F.copy()
+    A.reshape(-1)[:: A.shape[0] + 1] += law.compliance
     b = dB + r - dV + law.offset
     shift = None
     if law.damped:  # the track layer's deflection at zero force is known: off the right side
@@ -563,9 +611,10 @@ def solve_contact(
     if creep is not None and law.creep is not None:
         lam, T = _newton_creep(law, law.creep, A, b, creep, np.array(lam_start, float), step)
         creep.T = T
-        creep.xi = creep.xi_free + creep.X_lam @ lam + creep.X_T @ T
-        delta = b - F @ lam - creep.F_VT @ T
-        uf = dV + FV @ lam + creep.F_VT @ T
+        FT, XT = _creep_products(creep, lam, T)
+        creep.xi = creep.xi_free + XT
+        delta = b - F @ lam - FT
+        uf = dV + FV @ lam + FT
         if shift is not None and track is not None:
             track.advance(law, lam, shift)
             delta = delta + shift
@@ -638,6 +687,10 @@ class CreepBlockPlan:
     U: np.ndarray | None = None
     Bl: np.ndarray | None = None
     BT: np.ndarray | None = None
+    # True if the group is the whole problem in vehicle order (its contacts 0 .. n_c - 1 and its
+    # creep unknowns 0 .. n_T - 1): the products with F_VT, X_lam, X_T are then batched over its
+    # vehicles' blocks (``_creep_products``) instead of dense
+    stacked: bool = False
 
 
 def _creep_basis(Xl: np.ndarray, XT: np.ndarray):
@@ -688,6 +741,11 @@ def creep_plan(cr: CreepInterface, F_VT: np.ndarray, X_lam: np.ndarray, X_T: np.
                 U if low_rank else None,
                 Bl if low_rank else None,
                 BT if low_rank else None,
+                len(cr.groups) == 1
+                and nv * nc == n_c
+                and bool(np.all(ci.ravel() == np.arange(n_c)))
+                and nv * nt == X_T.shape[0]
+                and bool(np.all(ti.ravel() == np.arange(nv * nt))),
             )
         )
     return out
@@ -702,14 +760,38 @@ def _spin_cols(cr: CreepInterface, t: np.ndarray) -> np.ndarray | None:
     return np.where(g >= 0, g - t[0], 0)
 
 
+def _creep_products(cs: CreepStep, lam: np.ndarray, T: np.ndarray):
+    """(F_VT T (n_c,), X_lam lam + X_T T (n_T,)): the contact displacements and the creepages
+    (less the free ones) under the contact and creep forces; with ``CreepBlockPlan.stacked``
+    two batched products over the vehicles' blocks (the blocks off them are zero)."""
+    plan = cs.plan
+    if plan is not None and len(plan) == 1 and plan[0].stacked:
+        p = plan[0]
+        nv, nc = p.ci.shape
+        nt = p.ti.shape[1]
+        Tv = T.reshape(nv, nt)
+        FT = np.matmul(p.F, Tv[:, :, None]).reshape(-1)
+        z = np.concatenate((lam.reshape(nv, nc), Tv), axis=1)
+        return FT, np.matmul(p.X.reshape(nv, nt, nc + nt), z[:, :, None]).reshape(-1)
+    return cs.F_VT @ T, cs.X_lam @ lam + cs.X_T @ T
+
+
+def creepages(cs: CreepStep, lam: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """The creepages xi = xi_free + X_lam lam + X_T T (n_T,) of the step ``cs`` under the contact
+    and creep forces, with the arithmetic of the solve (``_creep_products``; the replay's export
+    rebuilds them with it, bit for bit)."""
+    return cs.xi_free + _creep_products(cs, lam, T)[1]
+
+
 def _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag):
     """Phi of the contact rows (module docstring, with the creep forces' displacements F_VT T)
     and of the creep rows, Phi_T = T - T(N, xi) (docs/formulation.md §14.5)."""
-    g = b - A @ lam - cs.F_VT @ T
+    FT, XT = _creep_products(cs, lam, T)
+    g = b - A @ lam - FT
     gp = np.maximum(g, 0.0)
     # (both laws on every row, then the row's: fewer small operations than indexing each)
     phi_c = np.where(hertz, lam - law.C * gp**1.5, -g / diag)
-    xi = cs.xi_free + cs.X_lam @ lam + cs.X_T @ T
+    xi = cs.xi_free + XT
     if cr.spin:  # dT/dphi rides along with dT/dxi (``creep_direction``)
         Tl, dxi, dN, dphi = cr.spin_forces(lam[cr.wheel_contact], xi)
         return np.concatenate([phi_c, T - Tl]), gp, (dxi, dphi), dN
@@ -739,17 +821,19 @@ def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam,
         lam = 2.0 * lam - cs.before[0]
         T = 2.0 * T - cs.before[1]
     scale = law.scale
-    plan = cs.plan if cs.plan is not None else creep_plan(cr, cs.F_VT, cs.X_lam, cs.X_T)
+    if cs.plan is None:
+        cs.plan = creep_plan(cr, cs.F_VT, cs.X_lam, cs.X_T)
+    plan = cs.plan
     phi, gp, dxi, dN = _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag)
     merit = 0.5 * float(phi @ phi)
     stalled = False
     for _ in range(MAX_ITERATIONS):
-        z_max = max(np.max(np.abs(lam)), np.max(np.abs(T), initial=0.0))
+        z_max = max(np.abs(lam).max(), np.abs(T).max(initial=0.0))
         bound = law.tolerance * max(z_max, scale)
         # converged; or the full Newton step found no descent within FLOOR x the bound (the kinks of
         # the flange and saturation laws at the round-off level: a semismooth Newton can stall
         # there, a few 1e-7 N from a 1e-12 bound on 1e5 N)
-        if np.max(np.abs(phi)) <= (STALL_FLOOR * bound if stalled else bound):
+        if np.abs(phi).max() <= (STALL_FLOOR * bound if stalled else bound):
             lifted = hertz & (gp <= 0.0)
             lam[lifted] = 0.0  # lifted: exactly no force (and so no creep force)
             if lifted.any():
@@ -810,12 +894,21 @@ def creep_direction(plan, A, inv_diag, hertz, h, dP, dxi, dN, phi) -> np.ndarray
             Y = _creep_eliminate(p, nv, nt, nc, dxi, dphi, dNf, phi)
         if Y is None:
             return None
-        FY = (p.F @ Y) * scale[ci][:, :, None]  # J_cT Y (nv, nc, nc + 1)
-        Sf[p.schur_flat] -= FY[:, :, :-1]  # the vehicles' diagonal blocks of S
-        if p.diagonal:
-            rhs -= FY[:, :, -1].ravel()
+        if p.stacked:  # (views in place of the index arrays: the same numbers)
+            FY = np.matmul(p.F, Y)
+            FY *= scale.reshape(nv, nc, 1)  # J_cT Y (nv, nc, nc + 1)
+            blocks = np.lib.stride_tricks.as_strided(
+                S, (nv, nc, nc), ((n_c + 1) * nc * S.itemsize, n_c * S.itemsize, S.itemsize)
+            )
+            blocks -= FY[:, :, :-1]  # the vehicles' diagonal blocks of S
+            rhs -= FY[:, :, -1].reshape(-1)
         else:
-            rhs[ci] -= FY[:, :, -1]
+            FY = (p.F @ Y) * scale[ci][:, :, None]  # J_cT Y (nv, nc, nc + 1)
+            Sf[p.schur_flat] -= FY[:, :, :-1]  # the vehicles' diagonal blocks of S
+            if p.diagonal:
+                rhs -= FY[:, :, -1].ravel()
+            else:
+                rhs[ci] -= FY[:, :, -1]
         elim.append((p, Y))
     dc, info = _dgesv(S, rhs, overwrite_a=1, overwrite_b=1)[2:]
     if info != 0:
@@ -823,7 +916,11 @@ def creep_direction(plan, A, inv_diag, hertz, h, dP, dxi, dN, phi) -> np.ndarray
     d = np.empty(phi.size)
     d[:n_c] = dc
     for p, Y in elim:
-        d[p.rows] = Y[:, :, -1] - (Y[:, :, :-1] @ dc[p.ci][:, :, None])[:, :, 0]
+        if p.stacked:
+            dT = np.matmul(Y[:, :, :-1], dc.reshape(p.ci.shape)[:, :, None])[:, :, 0]
+            np.subtract(Y[:, :, -1], dT, out=d[n_c:].reshape(dT.shape))
+        else:
+            d[p.rows] = Y[:, :, -1] - (Y[:, :, :-1] @ dc[p.ci][:, :, None])[:, :, 0]
     return d
 
 
@@ -856,14 +953,18 @@ def _creep_eliminate_low_rank(p, nv, nt, nc, dxi, dphi, dNf, phi):
 
     one batched r x r LU in place of the nt x nt one; None if singular."""
     r = p.U.shape[2]
-    G = (dxi[p.wheels].reshape(-1, 2, 2) @ p.U.reshape(-1, 2, r)).reshape(nv, nt, r)
+    if p.stacked:  # (views in place of the index arrays: the same numbers)
+        wheels, load, rows = slice(None), dNf, phi[phi.size - nv * nt :]
+    else:
+        wheels, load, rows = p.wheels, dNf[p.load_src], phi[p.rows]
+    G = (dxi[wheels].reshape(-1, 2, 2) @ p.U.reshape(-1, 2, r)).reshape(nv, nt, r)
     if dphi is not None and p.spin_cols is not None:  # T_w also depends on its spin creepage
-        G += dphi[p.wheels].reshape(nv, nt)[:, :, None] * p.U[:, p.spin_cols, :]
+        G += dphi[wheels].reshape(nv, nt)[:, :, None] * p.U[:, p.spin_cols, :]
     R = np.empty((nv, nt, nc + 1))  # [J_Tc, -Phi_T]
     np.matmul(G, p.Bl, out=R[:, :, :-1])
     np.negative(R[:, :, :-1], out=R[:, :, :-1])
-    R.reshape(-1)[p.load_flat] -= dNf[p.load_src]
-    R[:, :, -1] = -phi[p.rows]
+    R.reshape(-1)[p.load_flat] -= load
+    np.negative(rows.reshape(nv, nt), out=R[:, :, -1])
     try:
         Z = np.linalg.solve(p.eye[:r, :r] - p.BT @ G, p.BT @ R)
     except np.linalg.LinAlgError:

@@ -79,7 +79,8 @@ def she_factor(beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     continuous with its first derivative at beta = 3 (eps = 1/3, eps' = -1/9)."""
     beta = np.asarray(beta, float)
     if beta.size and beta.max() <= 3.0:  # none saturated (the common case): the cubic only
-        return 1.0 - beta / 3.0 + beta * beta / 27.0, -1.0 / 3.0 + 2.0 * beta / 27.0
+        b27 = beta * (1.0 / 27.0)
+        return 1.0 + beta * (b27 - 1.0 / 3.0), 2.0 * b27 - 1.0 / 3.0
     low = beta <= 3.0
     safe = np.where(low, 1.0, beta)
     eps = np.where(low, 1.0 - beta / 3.0 + beta * beta / 27.0, 1.0 / safe)
@@ -160,28 +161,33 @@ def saturated_creep_forces(
     if not every and not on.any():
         return np.zeros((n, 2)), np.zeros((n, 2, 2)), np.zeros((n, 2))
     Np, xo, f0o, N0o = (N, xi, f0, N0) if every else (N[on], xi[on], f0[on], N0[on])
-    scale = np.cbrt(Np / N0o) ** 2  # (N/N0)^{2/3}
+    scale = np.cbrt(Np / N0o)
+    scale *= scale  # (N/N0)^{2/3}
     f = f0o * scale[:, None]  # (m, 2)
-    L = -f * xo  # the linear forces
-    dL_dN = (2.0 / 3.0) * L / Np[:, None]
+    L = f * xo
+    np.negative(L, out=L)  # the linear forces -f xi
     if saturation == "none":
         J = np.zeros((Np.size, 2, 2))
         J[:, 0, 0], J[:, 1, 1] = -f[:, 0], -f[:, 1]
-        return _on_wheels(on, every, L, J, dL_dN)
+        return _on_wheels(on, every, L, J, (2.0 / 3.0) * L / Np[:, None])
     tau = np.hypot(L[:, 0], L[:, 1])
     cap = mu * Np
     beta = tau / cap
     if saturation == POLACH:
         return _on_wheels(on, every, *_polach_forces(xo, f, tau, cap, beta, Np, polach))
     eps, deps = she_factor(beta)
-    To = eps[:, None] * L
+    To = L * eps[:, None]
     # dT/dxi = eps dL/dxi + eps' L (dbeta/dxi)^T; dL/dxi = -diag(f); dbeta/dxi = (dL/dxi)^T L/(tau cap)
-    # (at rest, tau = 0, L = 0 and so dbeta = 0: tau is replaced by 1 only to divide)
-    dbeta = -f * L / (np.where(tau > 0.0, tau, 1.0) * cap)[:, None]  # (m, 2)
-    J = (deps[:, None] * L)[:, :, None] * dbeta[:, None, :]
+    # = -f L / (tau cap): J = -q L (f L)^T - diag(eps f) with q = eps' / (tau cap) (at rest, tau = 0,
+    # L = 0 and so the product is 0: tau is replaced by 1 only to divide)
+    q = deps / (np.where(tau > 0.0, tau, 1.0) * cap)
+    qL = L * q[:, None]
+    np.negative(qL, out=qL)
+    J = qL[:, :, None] * (f * L)[:, None, :]
     J.reshape(-1, 4)[:, ::3] -= f * eps[:, None]  # the diagonal, eps dL/dxi
-    # dT/dN = eps dL/dN + eps' L dbeta/dN, dbeta/dN = -beta / (3 N)
-    dNo = eps[:, None] * dL_dN + (deps * (-beta / (3.0 * Np)))[:, None] * L
+    # dT/dN = eps dL/dN + eps' L dbeta/dN with dL/dN = (2/3) L / N, dbeta/dN = -beta / (3 N):
+    # L (2 eps - eps' beta) / (3 N)
+    dNo = L * ((2.0 * eps - deps * beta) / (3.0 * Np))[:, None]
     return _on_wheels(on, every, To, J, dNo)
 
 

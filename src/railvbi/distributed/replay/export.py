@@ -224,6 +224,10 @@ def rebuild_histories(log: RunLog, scenario) -> Histories:
         lam[slices[k]] = got[f"vehicle{k}"].lam
     rows.append(row(0, got, lam))
     creep, blocks, TX = _creep_history(train, slices, slots, got, n_c)
+    if blocks is not None and creep is not None:  # the interface's plan of the same blocks
+        from railvbi.interface.contact import CreepStep, creep_plan, creepages
+
+        plan = creep_plan(creep, *blocks)
     t_end, problem = t0, ""
     for step in range(1, n_steps + 1):
         sol = sols.get(step)
@@ -243,7 +247,8 @@ def rebuild_histories(log: RunLog, scenario) -> Histories:
                 if ts is not None and item is not None:
                     xi_free[ts] = item[0].xi
             T = np.asarray(sol.creep)
-            TX.append(np.concatenate([T, xi_free + blocks[1] @ np.asarray(sol.lam) + blocks[2] @ T]))
+            cs = CreepStep(blocks[0], blocks[1], blocks[2], xi_free, T, plan=plan)
+            TX.append(np.concatenate([T, creepages(cs, np.asarray(sol.lam, float), T)]))
         t_end = last
     data = fill_wheel_columns(cols, np.vstack(rows), train)
     cols, data = add_contact_columns(cols, data, train, scenario.contact)
