@@ -784,19 +784,22 @@ def creepages(cs: CreepStep, lam: np.ndarray, T: np.ndarray) -> np.ndarray:
 
 
 def _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag):
-    """Phi of the contact rows (module docstring, with the creep forces' displacements F_VT T)
-    and of the creep rows, Phi_T = T - T(N, xi) (docs/formulation.md §14.5)."""
+    """(Phi, sqrt(g+), dT/dxi, dT/dN): Phi of the contact rows (module docstring, with the creep
+    forces' displacements F_VT T) and of the creep rows, Phi_T = T - T(N, xi) (docs/formulation.md
+    §14.5); ``diag`` is -1/A_jj (the rigid and linear rows' -g / A_jj)."""
     FT, XT = _creep_products(cs, lam, T)
-    g = b - A @ lam - FT
+    g = b - A @ lam
+    g -= FT
     gp = np.maximum(g, 0.0)
+    sq = np.sqrt(gp)  # (sqrt(g+) also gives the Newton's P' = 1.5 C sqrt(g+))
     # (both laws on every row, then the row's: fewer small operations than indexing each)
-    phi_c = np.where(hertz, lam - law.C * gp**1.5, -g / diag)
+    phi_c = np.where(hertz, lam - law.C * (gp * sq), g * diag)
     xi = cs.xi_free + XT
     if cr.spin:  # dT/dphi rides along with dT/dxi (``creep_direction``)
         Tl, dxi, dN, dphi = cr.spin_forces(lam[cr.wheel_contact], xi)
-        return np.concatenate([phi_c, T - Tl]), gp, (dxi, dphi), dN
+        return np.concatenate([phi_c, T - Tl]), sq, (dxi, dphi), dN
     Tl, dxi, dN = cr.forces(lam[cr.wheel_contact], xi)
-    return np.concatenate([phi_c, T - Tl]), gp, dxi, dN
+    return np.concatenate([phi_c, T - Tl]), sq, dxi, dN
 
 
 def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam, step: int):
@@ -814,6 +817,7 @@ def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam,
     h = np.flatnonzero(hertz)
     diag = np.diag(A).copy()
     inv_diag = 1.0 / diag
+    neg_inv = -inv_diag  # the residual of the rigid and linear rows, -g / A_jj = g (-1 / A_jj)
     C15 = 1.5 * law.C
     n_c = lam.size
     T = np.array(cs.T_start, float)
@@ -824,7 +828,7 @@ def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam,
     if cs.plan is None:
         cs.plan = creep_plan(cr, cs.F_VT, cs.X_lam, cs.X_T)
     plan = cs.plan
-    phi, gp, dxi, dN = _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, diag)
+    phi, sq, dxi, dN = _creep_residual(law, cr, A, b, cs, lam, T, hertz, lin, neg_inv)
     merit = 0.5 * float(phi @ phi)
     stalled = False
     for _ in range(MAX_ITERATIONS):
@@ -834,26 +838,31 @@ def _newton_creep(law: ContactLaw, cr: CreepInterface, A, b, cs: CreepStep, lam,
         # the flange and saturation laws at the round-off level: a semismooth Newton can stall
         # there, a few 1e-7 N from a 1e-12 bound on 1e5 N)
         if np.abs(phi).max() <= (STALL_FLOOR * bound if stalled else bound):
-            lifted = hertz & (gp <= 0.0)
+            lifted = hertz & (sq <= 0.0)
             lam[lifted] = 0.0  # lifted: exactly no force (and so no creep force)
             if lifted.any():
                 off = np.repeat(lam[cr.wheel_contact] <= 0.0, 2)
                 T[off] = 0.0
             return lam, T
-        dP = C15 * np.sqrt(gp)  # P' (read on the hertz rows only)
+        dP = C15 * sq  # P' (read on the hertz rows only)
         d = creep_direction(plan, A, inv_diag, hertz, h, dP, dxi, dN, phi)
         if d is None:
             break
         t = 1.0
         while True:
-            lam_t, T_t = lam + t * d[:n_c], T + t * d[n_c:]
-            phi_t, gp_t, dxi_t, dN_t = _creep_residual(law, cr, A, b, cs, lam_t, T_t, hertz, lin, diag)
+            if t == 1.0:
+                lam_t, T_t = lam + d[:n_c], T + d[n_c:]
+            else:
+                lam_t, T_t = lam + t * d[:n_c], T + t * d[n_c:]
+            phi_t, sq_t, dxi_t, dN_t = _creep_residual(
+                law, cr, A, b, cs, lam_t, T_t, hertz, lin, neg_inv
+            )
             merit_t = 0.5 * float(phi_t @ phi_t)
             if merit_t <= (1.0 - 1e-4 * t) * merit or t < 1e-8:
                 break
             t *= 0.5
         stalled = t < 1.0  # the full Newton step did not descend
-        lam, T, phi, gp, dxi, dN, merit = lam_t, T_t, phi_t, gp_t, dxi_t, dN_t, merit_t
+        lam, T, phi, sq, dxi, dN, merit = lam_t, T_t, phi_t, sq_t, dxi_t, dN_t, merit_t
     worst = int(np.argmax(np.abs(phi)))
     where = law.labels[worst] if worst < n_c else f"creep unknown {worst - n_c}"
     raise ContactError(
