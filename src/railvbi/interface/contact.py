@@ -566,6 +566,13 @@ def _upper(n: int) -> np.ndarray:
     return mask
 
 
+def _mirror_upper(M: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """The symmetric matrix of the upper triangle of M (diagonal included), a new array."""
+    out = M.T.copy()
+    np.copyto(out, M, where=upper)
+    return out
+
+
 def solve_contact(
     law: ContactLaw,
     FV: np.ndarray,
@@ -596,9 +603,9 @@ def solve_contact(
         F = FV + FB
         # Only the upper triangle counts (as for LAPACK's Cholesky): a distributed bridge sends
         # the upper triangle of F^B, and its round-off asymmetry must not change a bit of the result.
-        F = np.where(upper, F, F.T)
+        F = _mirror_upper(F, upper)
     else:  # F^V is not symmetric (creep): only F^B is rebuilt from its upper triangle
-        F = FV + np.where(upper, FB, FB.T)
+        F = FV + _mirror_upper(FB, upper)
     A = F.copy()
     A.reshape(-1)[:: A.shape[0] + 1] += law.compliance
     b = dB + r - dV + law.offset
