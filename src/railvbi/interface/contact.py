@@ -913,10 +913,9 @@ def creep_direction(plan, A, inv_diag, hertz, h, dP, dxi, dN, phi) -> np.ndarray
         if p.stacked:  # (views in place of the index arrays: the same numbers)
             FY = np.matmul(p.F, Y)
             FY *= scale.reshape(nv, nc, 1)  # J_cT Y (nv, nc, nc + 1)
-            blocks = np.lib.stride_tricks.as_strided(
-                S, (nv, nc, nc), ((n_c + 1) * nc * S.itemsize, n_c * S.itemsize, S.itemsize)
-            )
-            blocks -= FY[:, :, :-1]  # the vehicles' diagonal blocks of S
+            # the vehicles' diagonal blocks of S, a writeable view (v, j, k) = S[v nc + j, v nc + k]
+            blocks = np.einsum("ijik->ijk", S.reshape(nv, nc, nv, nc))
+            blocks -= FY[:, :, :-1]
             rhs -= FY[:, :, -1].reshape(-1)
         else:
             FY = (p.F @ Y) * scale[ci][:, :, None]  # J_cT Y (nv, nc, nc + 1)
