@@ -345,6 +345,145 @@ def test_other_legal_encodings_decode_to_the_same_message(name):
     assert type(msg).from_bytes(split) == expected
 
 
+PER_STEP = ["railvbi.v1.VehicleData", "railvbi.v1.BridgeData", "railvbi.v1.Solution"]
+
+
+def _same_decoding(got: Message, expected: Message) -> None:
+    """The same message as the protobuf decoders give: field order, types, arrays bit for bit
+    and read-only."""
+    assert type(got) is type(expected)
+    assert list(got.__dict__) == list(expected.__dict__)
+    for name, value in got.__dict__.items():
+        other = expected.__dict__[name]
+        if isinstance(value, np.ndarray):
+            assert value.dtype == other.dtype and value.shape == other.shape, name
+            assert value.tobytes() == other.tobytes(), name
+            assert not value.flags.writeable and not other.flags.writeable, name
+        else:
+            assert type(value) is type(other), name
+            assert value == other or (value != value and other != other), name
+
+
+def _protobuf_decoding(cls, data: bytes) -> Message | None:
+    """What the protobuf decoders (``from_bytes`` without the canonical decoder) make of
+    ``data``, an empty array as the shared empty one; None: refused."""
+    msg = messages._decode_fast(cls, data)
+    if msg is not None:
+        return msg
+    try:
+        pb = cls._PB_CLASS.FromString(data)
+        if messages._has_unknown_fields(pb):
+            return None
+        header = messages._check_header(cls, pb, data)
+        msg = cls(**header, **{name: getattr(pb, name) for name, _ in cls._FIELDS})
+    except Exception:  # DecodeError, MessageError, TypeError, ValueError: from_bytes refuses
+        return None
+    for name, value in list(msg.__dict__.items()):
+        if isinstance(value, np.ndarray) and not value.size:
+            msg.__dict__[name] = (
+                messages._NO_DOUBLES if value.dtype == np.float64 else messages._NO_UINTS
+            )
+    return msg
+
+
+@pytest.mark.parametrize("name", PER_STEP)
+def test_the_canonical_decoder_gives_what_the_protobuf_decoders_give(name):
+    """The per-step messages' decoder of bytes operations (``_decode_canonical``) reads every
+    message ``to_bytes`` writes (nasty doubles, empty fields, big steps and epochs, negative
+    slots, non-ASCII ids) to the message the protobuf decoders make; of bytes changed at random
+    (a byte, a cut, an insertion) it gives either that same message or None (and the protobuf
+    decoders decide), never another one."""
+    rng = np.random.default_rng(23)
+    cls = type(EXAMPLES[name])
+    taken = deferred = 0
+    for trial in range(60):
+        msg = with_arrays(EXAMPLES[name], NASTY) if trial % 3 == 0 else EXAMPLES[name]
+        if trial % 3 == 2:
+            msg = with_arrays(msg, [])
+        change: dict = dict(
+            run_id=["golden-run", "ü-run", ""][trial % 3],
+            step=[0, 1, 127, 128, 1 << 40, (1 << 64) - 1][trial % 6],
+            sender=["interface", "vehicle3", ""][trial % 3],
+            sim_time=[0.0, -0.0, 1.25e-3 * trial, float("nan")][trial % 4],
+            epoch=[0, 3, (1 << 32) - 1][trial % 3],
+        )
+        if cls is VehicleData:
+            change["slot"] = [0, 5, -1, (1 << 31) - 1, -(1 << 31)][trial % 5]
+        if cls is BridgeData and trial % 2:
+            k = 1 + trial % 5
+            contacts = np.sort(rng.choice(1 << 32, k, replace=False))
+            change.update(flexibility_contacts=contacts, flexibility_upper=rng.random(k * (k + 1) // 2))
+        msg = dataclasses.replace(msg, **change)
+        data = msg.to_bytes()
+        got = messages._decode_canonical(cls, data)
+        assert got is not None
+        _same_decoding(got, messages._decode_fast(cls, data))
+        assert cls.from_bytes(data) == msg
+        for _ in range(40):
+            changed = bytearray(data)
+            where = int(rng.integers(len(data)))
+            how = rng.random()
+            if how < 0.4:
+                changed[where] = int(rng.integers(256))
+            elif how < 0.7:
+                del changed[where:]
+            else:
+                changed.insert(where, int(rng.integers(256)))
+            got = messages._decode_canonical(cls, bytes(changed))
+            if got is None:
+                deferred += 1
+                continue
+            taken += 1
+            expected = _protobuf_decoding(cls, bytes(changed))
+            assert expected is not None, "the canonical decoder took bytes protobuf refuses"
+            _same_decoding(got, expected)
+    assert taken > 100 and deferred > 100  # both branches were exercised
+
+
+def test_the_canonical_decoder_defers_other_layouts_and_types():
+    """Unpacked doubles, a field given twice, unknown fields, another schema version: None
+    (the protobuf decoders read or refuse them); the other message types never take it."""
+    msg = with_arrays(EXAMPLES["railvbi.v1.VehicleData"], NASTY)
+    unpacked = standard_encode(msg, _unpacked_class("railvbi.v1.VehicleData"))
+    assert messages._decode_canonical(VehicleData, unpacked) is None
+    assert VehicleData.from_bytes(unpacked) == msg
+    pb = protobuf_class("railvbi.v1.VehicleData")()
+    pb.d.extend([1.5])
+    assert messages._decode_canonical(VehicleData, msg.to_bytes() + pb.SerializeToString()) is None
+    unknown = msg.to_bytes() + b"\x98\x06\x01"  # field 99, a varint
+    assert messages._decode_canonical(VehicleData, unknown) is None
+    with pytest.raises(MessageError, match="fields this type does not have"):
+        VehicleData.from_bytes(unknown)
+    other = dataclasses.replace(msg, schema_version=SCHEMA_VERSION + 1).to_bytes()
+    assert messages._decode_canonical(VehicleData, other) is None
+    with pytest.raises(MessageError, match="schema_version"):
+        VehicleData.from_bytes(other)
+    for cls in MESSAGE_TYPES:
+        assert (cls._CANON is not None) == (cls in (VehicleData, BridgeData, Solution))
+
+
+@pytest.mark.parametrize(
+    "values, bad",
+    [
+        ([1e308, 1e308, -1e308], None),  # finite, but their sum overflows: accepted
+        ([float("inf"), 1.0], 0),
+        ([1.0, -float("inf"), float("inf")], 1),
+        ([2.0, float("nan")], 1),
+        ([-float("inf"), -1e308, -1e308], 0),
+    ],
+)
+def test_validate_finds_every_non_finite_value(values, bad):
+    """The finiteness check by exact sums: a finite message passes whatever its sums do; a
+    non-finite value is named, as by the element-wise check."""
+    msg = dataclasses.replace(VD, u=values + [0.0] * (10 - len(values)))
+    if bad is None:
+        validate(msg, run_id=RUN, step=7, lengths=VD_LENGTHS)
+        return
+    with pytest.raises(MessageError, match=rf"u\[{bad}\] is") as info:
+        validate(msg, run_id=RUN, step=7, lengths=VD_LENGTHS)
+    assert info.value.kind == "non_finite"
+
+
 # --- golden bytes ------------------------------------------------------------------------------------
 
 

@@ -183,6 +183,7 @@ import functools
 import math
 import operator
 import re
+import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Self
@@ -243,6 +244,8 @@ not import railvbi."""
 
 _F64 = np.dtype("<f8")  # the wire's byte order, whatever the host's
 _NO_DOUBLES = np.frombuffer(b"", _F64)  # what an empty repeated double decodes to (read-only)
+_NO_UINTS = np.zeros(0, np.int64)  # what an empty repeated uint32 decodes to (read-only)
+_NO_UINTS.flags.writeable = False
 _NDARRAY = np.ndarray
 
 
@@ -307,6 +310,8 @@ class Message:
     _NORMALIZERS: ClassVar[tuple[tuple[str, Callable[[Message, Any], Any]], ...]]  # every field
     _KW_DEFAULTS: ClassVar[tuple[tuple[str, Any], ...]]  # keyword-only body fields with a default
     _OPTIONAL: ClassVar[tuple[str, ...]]  # body fields with an empty default (keyword only)
+    _CANON: ClassVar[dict[int, tuple[str, int]] | None]  # _decode_canonical's body fields
+    _CANON_DEFAULTS: ClassVar[tuple[tuple[str, Any], ...]]  # what an absent body field decodes to
 
     run_id: str = _pb(1, "string", header=True)
     step: int = _pb(2, "uint64", header=True)
@@ -374,7 +379,9 @@ class Message:
         (usually another message type), have no header, or have another schema version.
         The arrays of the result are read-only (views of immutable bytes).
         """
-        msg = _decode_fast(cls, data)
+        msg = _decode_canonical(cls, data) if cls._CANON is not None else None
+        if msg is None:
+            msg = _decode_fast(cls, data)
         if msg is not None:
             return msg
         # The standard class decodes any valid encoding (packed or not, fields split or repeated).
@@ -475,6 +482,178 @@ def _decode_fast(cls: type[Message], data: bytes) -> Any:
             except ValueError as exc:
                 raise MessageError(f"{cls.SCHEMA_NAME}: {exc}") from None
         values[name] = value
+    msg = object.__new__(cls)  # the values are already what __post_init__ would make of them
+    msg.__dict__.update(values)
+    return msg
+
+
+# _decode_canonical: the body field types it reads (the per-step messages have no others)
+_C_INT32, _C_UINT32, _C_UINT64, _C_DOUBLES, _C_UINTS = range(5)
+_CANON_CODES = {
+    "int32": _C_INT32,
+    "uint32": _C_UINT32,
+    "uint64": _C_UINT64,
+    "repeated double": _C_DOUBLES,
+    "repeated uint32": _C_UINTS,
+}
+_U32, _U64 = 1 << 32, 1 << 64
+_DOUBLE = struct.Struct("<d")
+
+
+def _varint(data: bytes, i: int) -> tuple[int, int]:
+    """The varint at ``data[i]`` and the index after it; IndexError if the bytes end first,
+    ValueError if it has more than 10 bytes or exceeds 64 bits."""
+    b = data[i]
+    if b < 0x80:
+        return b, i + 1
+    value, shift = b & 0x7F, 7
+    while True:
+        i += 1
+        b = data[i]
+        value |= (b & 0x7F) << shift
+        if b < 0x80:
+            if value >= _U64:
+                raise ValueError("varint beyond 64 bits")
+            return value, i + 1
+        shift += 7
+        if shift > 63:
+            raise ValueError("varint of more than 10 bytes")
+
+
+def _decode_canonical(cls: type[Message], data: Any) -> Any:
+    """Decode the bytes of a per-step message (``cls._CANON``) in the layout every protobuf
+    encoder writes (``to_bytes``, standard encoders): the header first, then each field once,
+    by ascending number, repeated fields packed. Anything else (another layout, an unknown
+    field, a schema version other than ``SCHEMA_VERSION``, bad UTF-8, a value out of its
+    type's range, bytes that end early) gives None, and the protobuf decoders decide; so this
+    gives a message only where they give the same one, with a few bytes operations instead of
+    the protobuf library's calls (issue 23: the per-step decoding runs on cold caches, where
+    each library call costs about 10 µs)."""
+    if type(data) is not bytes:
+        return None
+    try:
+        n = len(data)
+        if n < 2 or data[0] != 0x0A:  # field 1 (the header), length-delimited
+            return None
+        size, i = _varint(data, 1)
+        end = i + size
+        if end > n:
+            return None
+        run_id, step, version, sender, sim_time, epoch = "", 0, 0, "", 0.0, 0
+        last = 0
+        while i < end:
+            key = data[i]  # a one-byte key: the header's fields are 1..6
+            i += 1
+            number, wire = key >> 3, key & 7
+            if number <= last or number > 6:
+                return None
+            last = number
+            if number == 5:
+                if wire != 1 or i + 8 > end:
+                    return None
+                sim_time = _DOUBLE.unpack_from(data, i)[0]
+                i += 8
+            elif number == 1 or number == 4:
+                if wire != 2:
+                    return None
+                size = data[i]
+                if size < 0x80:
+                    i += 1
+                else:
+                    size, i = _varint(data, i)
+                j = i + size
+                if j > end:
+                    return None
+                text = data[i:j].decode("utf-8")
+                if number == 1:
+                    run_id = text
+                else:
+                    sender = text
+                i = j
+            else:
+                if wire != 0:
+                    return None
+                value, i = _varint(data, i)
+                if number == 2:
+                    step = value
+                elif value >= _U32:
+                    return None
+                elif number == 3:
+                    version = value
+                else:
+                    epoch = value
+        if i != end or version != SCHEMA_VERSION:
+            return None
+        values: dict[str, Any] = {
+            "run_id": run_id,
+            "step": step,
+            "sender": sender,
+            "sim_time": sim_time,
+            "schema_version": version,
+            "epoch": epoch,
+        }
+        values.update(cls._CANON_DEFAULTS)
+        spec = cls._CANON
+        assert spec is not None
+        last = 1
+        i = end
+        while i < n:
+            key = data[i]
+            if key < 0x80:  # a one-byte key (fields 1..15)
+                i += 1
+            else:
+                key, i = _varint(data, i)
+            number, wire = key >> 3, key & 7
+            if number <= last:
+                return None
+            last = number
+            field_spec = spec.get(number)
+            if field_spec is None:
+                return None
+            name, code = field_spec
+            if code >= _C_DOUBLES:
+                if wire != 2:
+                    return None
+                size = data[i]
+                if size < 0x80:
+                    i += 1
+                else:
+                    size, i = _varint(data, i)
+                j = i + size
+                if j > n:
+                    return None
+                if code == _C_DOUBLES:
+                    if size % 8:
+                        return None
+                    if size:  # a view of the immutable bytes: read-only
+                        values[name] = np.frombuffer(data, _F64, size >> 3, i)
+                else:
+                    uints = []
+                    while i < j:
+                        value, i = _varint(data, i)
+                        if value >= _U32:
+                            return None
+                        uints.append(value)
+                    if i != j:
+                        return None
+                    array = np.array(uints, dtype=np.int64)
+                    array.flags.writeable = False
+                    values[name] = array
+                i = j
+            else:
+                if wire != 0:
+                    return None
+                value, i = _varint(data, i)
+                if code == _C_INT32:  # negative: ten bytes, two's complement of 64 bits
+                    if value >= 1 << 63:
+                        value -= _U64
+                    if not -(1 << 31) <= value < 1 << 31:
+                        return None
+                elif code == _C_UINT32 and value >= _U32:
+                    return None
+                values[name] = value
+    except (IndexError, ValueError):  # bytes that end early, a bad varint, bad UTF-8
+        return None
     msg = object.__new__(cls)  # the values are already what __post_init__ would make of them
     msg.__dict__.update(values)
     return msg
@@ -898,6 +1077,7 @@ def _file_descriptor(*, doubles_as_bytes: bool) -> descriptor_pb2.FileDescriptor
     return fdp
 
 
+_CANONICAL_TYPES = frozenset({"VehicleData", "BridgeData", "Solution"})  # _decode_canonical's
 _VERSION_ENUMS = (("SchemaVersion", SCHEMA_VERSION), ("ProtocolVersion", PROTOCOL_VERSION))
 
 
@@ -931,6 +1111,19 @@ def _bind(classes: dict[str, type[ProtobufMessage]], wire: dict[str, type[Protob
             f.name
             for f in dataclasses.fields(cls)
             if f.default_factory is not dataclasses.MISSING and not f.metadata["pb"][2]
+        )
+        canon = {
+            number: (name, _CANON_CODES[t])
+            for name, number, t in _fields(cls, header=False)
+            if t in _CANON_CODES
+        }
+        per_step = cls.__name__ in _CANONICAL_TYPES
+        if per_step and len(canon) != len(cls._FIELDS):
+            raise RuntimeError(f"{cls.__name__}: a field type _decode_canonical does not read")
+        cls._CANON = canon if per_step else None
+        cls._CANON_DEFAULTS = tuple(
+            (name, {_C_DOUBLES: _NO_DOUBLES, _C_UINTS: _NO_UINTS}.get(code, 0))
+            for name, code in ((name, _CANON_CODES.get(t)) for name, t in cls._FIELDS)
         )
         cls._PB_CLASS = classes[cls.__name__]
         cls._WIRE_CLASS = wire[cls.__name__]
@@ -1086,10 +1279,21 @@ def validate(
     names = cls._DOUBLES
     if not names:
         return
-    arrays = [values[name] for name in names]
-    if np.isfinite(np.concatenate(arrays)).all():
+    # every value finite: then the exact sum of each field (math.fsum of the values as floats:
+    # no numpy ufunc, no warning) is finite; a non-finite value makes it inf or nan, or raises
+    # (inf - inf), as does an overflow of finite values, and the values are then looked at one
+    # by one (issue 23: about 20 µs instead of 35 on cold caches for a Solution)
+    fsum = math.fsum
+    total = 0.0
+    try:
+        for name in names:
+            total += fsum(values[name].tolist())
+    except (OverflowError, ValueError):
+        total = math.nan
+    if math.isfinite(total):
         return
-    for name, a in zip(names, arrays, strict=True):
+    for name in names:
+        a = values[name]
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise MessageError(f"{_where(msg)}: {name}[{bad[0]}] is {a[bad[0]]}", "non_finite")
