@@ -4,6 +4,7 @@ Only that they run, exit 0 and print their ratio lines is checked; timings are n
 machine is shared and noisy; the scripts themselves print ratios measured side by side).
 """
 
+import json
 import subprocess
 import sys
 
@@ -65,3 +66,25 @@ def test_benchmark_quick_mode_runs(script, tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert CASES[script] in proc.stdout
     assert out.is_file() and out.stat().st_size > 0
+
+
+def test_cpu_per_step_breakdown_names_where_a_step_goes(tmp_path):
+    """``cpu_per_step.py --quick --breakdown``: the main thread's CPU per step by call, for every
+    process kind (the waits, decoding and validating, the solve, the recording, the rest)."""
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, str(BENCH / "cpu_per_step.py"), "--quick", "--breakdown", "--json", str(out)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    rows = [line.split("|")[1:3] for line in proc.stdout.splitlines() if line.startswith("| ")]
+    got = {(role.strip(), call.strip()) for role, call in rows}
+    for role in ("interface", "bridge", "vehicle"):
+        assert (role, "step loop") in got and (role, "other") in got, proc.stdout
+    assert ("vehicle", "decode + validate") in got and ("vehicle", "advance (back-substitute)") in got
+    assert ("interface", "gather: per message: decode") in got and ("interface", "solve") in got
+    assert ("interface", "record: flush (MCAP chunk)") in got
+    assert json.loads(out.read_text())["breakdown"]["this"]

@@ -247,6 +247,7 @@ _NO_DOUBLES = np.frombuffer(b"", _F64)  # what an empty repeated double decodes 
 _NO_UINTS = np.zeros(0, np.int64)  # what an empty repeated uint32 decodes to (read-only)
 _NO_UINTS.flags.writeable = False
 _NDARRAY = np.ndarray
+_I64 = np.dtype(np.int64)
 
 
 class MessageError(ValueError):
@@ -361,6 +362,16 @@ class Message:
                         values[name] = value
                 elif normalize is _as_kind:
                     values[name] = cls.Kind(value)  # type: ignore[attr-defined]
+                elif normalize is _as_indices and type(value) is _NDARRAY and value.dtype == _I64:
+                    # an index array as it is (the bridge's contacts): the range checked on the
+                    # values as ints, without _as_indices' copy and reductions
+                    if value.ndim != 1:
+                        raise ValueError(
+                            f"expected a 1-D sequence of integers, got shape {value.shape}"
+                        )
+                    ints = value.tolist()
+                    if ints and (min(ints) < 0 or max(ints) >= 1 << 32):
+                        raise ValueError("expected integers in [0, 2**32)")
                 else:
                     values[name] = normalize(None, value)  # type: ignore[arg-type]
             except KeyError:
@@ -1121,10 +1132,8 @@ def _bind(classes: dict[str, type[ProtobufMessage]], wire: dict[str, type[Protob
         if per_step and len(canon) != len(cls._FIELDS):
             raise RuntimeError(f"{cls.__name__}: a field type _decode_canonical does not read")
         cls._CANON = canon if per_step else None
-        cls._CANON_DEFAULTS = tuple(
-            (name, {_C_DOUBLES: _NO_DOUBLES, _C_UINTS: _NO_UINTS}.get(code, 0))
-            for name, code in ((name, _CANON_CODES.get(t)) for name, t in cls._FIELDS)
-        )
+        empty = {"repeated double": _NO_DOUBLES, "repeated uint32": _NO_UINTS}
+        cls._CANON_DEFAULTS = tuple((name, empty.get(t, 0)) for name, t in cls._FIELDS)
         cls._PB_CLASS = classes[cls.__name__]
         cls._WIRE_CLASS = wire[cls.__name__]
 

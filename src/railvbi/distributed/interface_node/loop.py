@@ -211,13 +211,21 @@ class InterfaceNode(Recovery, Admission, Inbox, Checkpoints):
             got = self._gather(q, 1)
         dV = np.zeros(self.n_c)
         v_slices = [(f"vehicle{s}", self.slices[s]) for s in self.vehicle_slots]
+        # the vehicles' d side by side fill dV in slot order (every contact is a vehicle's):
+        # one concatenation into dV instead of a slice assignment per vehicle (the same copy)
+        edges = [0, *(sl.stop for _, sl in v_slices)]
+        in_order = all(sl.start == edges[i] for i, (_, sl) in enumerate(v_slices))
+        v_names = [name for name, _ in v_slices] if in_order and edges[-1] == self.n_c else None
         self._stepping = True  # from here a lost participant can be brought back (.recovery)
         step = first
         while step <= self.n_steps:
             try:
                 # the critical path: this step's data -> its Solution, published at once
-                for name, sl in v_slices:
-                    dV[sl] = got[name].d
+                if v_names is not None:
+                    np.concatenate([got[name].d for name in v_names], out=dV)
+                else:
+                    for name, sl in v_slices:
+                        dV[sl] = got[name].d
                 cs = None
                 if blocks is not None:
                     for name, ts in creep_v:
