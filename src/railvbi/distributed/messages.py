@@ -366,9 +366,7 @@ class Message:
                     # an index array as it is (the bridge's contacts): the range checked on the
                     # values as ints, without _as_indices' copy and reductions
                     if value.ndim != 1:
-                        raise ValueError(
-                            f"expected a 1-D sequence of integers, got shape {value.shape}"
-                        )
+                        raise ValueError(f"expected a 1-D sequence of integers, got shape {value.shape}")
                     ints = value.tolist()
                     if ints and (min(ints) < 0 or max(ints) >= 1 << 32):
                         raise ValueError("expected integers in [0, 2**32)")
@@ -638,6 +636,10 @@ def _decode_canonical(cls: type[Message], data: Any) -> Any:
                         return None
                     if size:  # a view of the immutable bytes: read-only
                         values[name] = np.frombuffer(data, _F64, size >> 3, i)
+                elif size and max(data[i:j]) < 0x80:  # every value below 128: a byte each
+                    array = np.frombuffer(data, np.uint8, size, i).astype(np.int64)
+                    array.flags.writeable = False
+                    values[name] = array
                 else:
                     uints = []
                     while i < j:
