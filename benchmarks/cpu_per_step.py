@@ -25,11 +25,18 @@ The kernel counts CPU time in clock ticks (10 ms here): with 3000 - 500 steps a 
 reading before a process exits can miss up to ``--interval`` s of its shutdown; that error is the
 same in both runs on average.
 
+``--breakdown`` instead runs one zenoh run (``--steps``) per checkout and repeat with a hook that
+sums the main thread's CPU time (``time.thread_time_ns``, ns) inside each call a step goes
+through (the waits with their wake-ups, decoding, validating, advancing, encoding, publishing,
+the solve, the recording) and prints µs per step per call, with the step loop's total and what
+the named calls leave of it.
+
 Usage::
 
     python benchmarks/cpu_per_step.py                                  # N = 8, this checkout + floor
     python benchmarks/cpu_per_step.py --python /work/venvs/old/bin/python --repeats 2
     python benchmarks/cpu_per_step.py --vehicles 4 --steps 2000 --short 400 --json cpu.json
+    python benchmarks/cpu_per_step.py --breakdown --python /work/venvs/old/bin/python --repeats 2
     python benchmarks/cpu_per_step.py --quick                          # smoke test
 
 Exit status 0, 1 if a run failed, 2 on bad usage.
@@ -135,6 +142,121 @@ def _read(path: str) -> str | None:
             return f.read()
     except OSError:
         return None
+
+
+# The breakdown hook (``--breakdown``): the main thread's CPU time (``time.thread_time_ns``: the
+# kernel's per-thread clock, in ns, not ticks) inside the functions a step goes through, summed
+# per function and written as JSON by every process at exit. The step loop's own span: from the
+# end of the gather of step 1 to that of the last step (interface), from the first to the last
+# advance (participants). The wrapper itself costs about 1 µs hot per call (two clock reads).
+BREAKDOWN_HOOK = r"""
+import atexit, importlib.abc, importlib.machinery, json, os, sys, threading, time
+
+_OUT = os.environ.get("RAILVBI_CPU_BREAKDOWN")
+_acc, _span = {}, {}
+_clock = time.thread_time_ns
+
+
+def _wrap(owner, attr, label, mark=None):
+    f = getattr(owner, attr)
+
+    def wrapper(*args, **kwargs):
+        if threading.get_ident() != _main:
+            return f(*args, **kwargs)
+        t = _clock()
+        try:
+            return f(*args, **kwargs)
+        finally:
+            now = _clock()
+            x = _acc.setdefault(label, [0, 0])
+            x[0] += now - t
+            x[1] += 1
+            if mark is not None:
+                mark(args, now)
+
+    setattr(owner, attr, wrapper)
+
+
+def _advance_mark(args, now):
+    _span.setdefault("first", now)
+    _span["last"] = now
+    _span["steps"] = _span.get("steps", -1) + 1
+
+
+def _gather_mark(args, now):
+    node, step = args[0], args[2]
+    if step == 1:
+        _span["first"] = now
+    elif step == node.n_steps + 1:
+        _span["last"] = now
+        _span["steps"] = node.n_steps
+
+
+def _participant(m):
+    _wrap(m.Participant, "_next", "wait (queue get, wake-up)")
+    _wrap(m.Participant, "_receive", "decode + validate")
+
+
+def _node(m, cls):
+    _wrap(cls, "advance", "advance (back-substitute)", _advance_mark)
+    _wrap(cls, "data_bytes", "data of the next step (predict, encode)")
+    _wrap(cls, "ahead", "ahead (work for the step after)")
+
+
+def _inbox(m):
+    _wrap(m.Inbox, "_gather", "gather", _gather_mark)
+    _wrap(m.Inbox, "_wait", "gather: wait (queue get, wake-up)")
+    _wrap(m.Inbox, "_data", "gather: per message")
+    _wrap(m.Inbox, "_decode", "gather: per message: decode")
+    _wrap(m.Inbox, "_check", "gather: per message: validate")
+
+
+def _loop(m):
+    _wrap(m.InterfaceNode, "_flush", "record: flush (MCAP chunk)")
+    _wrap(m.InterfaceNode, "_row", "history row")
+    _wrap(m, "solve_interface", "solve")
+    _wrap(m, "solve_contact", "solve")
+    _wrap(m, "unpack_flexibility", "unpack F^B")
+    _wrap(m.Solution, "encode", "encode Solution")
+
+
+_PATCH = {
+    "railvbi.distributed.participant": _participant,
+    "railvbi.distributed.vehicle_node": lambda m: _node(m, m.VehicleNode),
+    "railvbi.distributed.bridge_node": lambda m: _node(m, m.BridgeNode),
+    "railvbi.distributed.zenoh_transport": lambda m: _wrap(m._Pub, "put", "publish (zenoh put)"),
+    "railvbi.distributed.interface_node.inbox": _inbox,
+    "railvbi.distributed.interface_node.loop": _loop,
+}
+
+
+class _Finder(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name not in _PATCH:
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is None:
+            return None
+        run = spec.loader.exec_module
+
+        def exec_module(module):
+            run(module)
+            _PATCH[name](module)
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
+def _dump():
+    with open(f"{_OUT}.{os.getpid()}.json", "w") as f:
+        json.dump({"argv": sys.argv, "acc": _acc, "span": _span}, f)
+
+
+if _OUT:
+    _main = threading.main_thread().ident
+    sys.meta_path.insert(0, _Finder())
+    atexit.register(_dump)
+"""
 
 
 def _stat_fields(text: str) -> list[str]:
@@ -300,6 +422,76 @@ def per_step(long: dict, short: dict, steps: int) -> dict:
     return out
 
 
+def measure_breakdown(python: str, scenario: Path, workdir: Path) -> dict:
+    """One zenoh run with the breakdown hook: role -> {label: [µs per step, calls per step]}
+    (vehicle: the mean of the vehicle processes), with "step loop" the main thread's CPU per
+    step over the step loop and "other" what the named calls leave of it."""
+    run_id = f"cpu-{uuid.uuid4().hex[:8]}"
+    hook_dir = workdir / "breakdown-hook"
+    hook_dir.mkdir(exist_ok=True)
+    (hook_dir / "sitecustomize.py").write_text(BREAKDOWN_HOOK)
+    prefix = workdir / f"{run_id}-breakdown"
+    cmd = [python, "-m", "railvbi.cli", "run", str(scenario), "--transport", "zenoh"]
+    cmd += ["--out", str(workdir / run_id), "--run-id", run_id]
+    env = dict(os.environ)
+    env.pop("ZENOH_RUNTIME", None)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(hook_dir), env.get("PYTHONPATH")]))
+    env["RAILVBI_CPU_BREAKDOWN"] = str(prefix)
+    log_path = workdir / f"{run_id}.log"
+    with log_path.open("w") as log:
+        code = subprocess.run(
+            cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env, timeout=600
+        ).returncode
+    if code != 0:
+        raise RuntimeError(f"zenoh run failed ({code}): {log_path.read_text()[-2000:]}")
+    per_role: dict = defaultdict(list)
+    for path in workdir.glob(f"{prefix.name}.*.json"):
+        got = json.loads(path.read_text())
+        role = _role(got["argv"])
+        span = got["span"]
+        if role is None or "steps" not in span or span["steps"] < 1:
+            continue
+        steps = span["steps"]
+        figs = {k: [ns / steps / 1e3, n / steps] for k, (ns, n) in got["acc"].items()}
+        loop = (span["last"] - span["first"]) / steps / 1e3
+        named = sum(v[0] for k, v in figs.items() if ":" not in k)
+        figs["step loop"] = [loop, 1.0]
+        figs["other"] = [loop - named, 0.0]
+        per_role[role].append(figs)
+    out = {}
+    for role, reps in per_role.items():
+        labels = {k for r in reps for k in r}
+        out[role] = {
+            k: [statistics.fmean(r.get(k, [0.0, 0.0])[i] for r in reps) for i in (0, 1)] for k in labels
+        }
+        out[role]["n"] = [len(reps), 0.0]
+    return out
+
+
+def print_breakdown(results: dict) -> None:
+    """Medians over the repeats of the breakdown: µs of main-thread CPU per step per call site."""
+    print("\nMain thread CPU per step by call [µs] (medians; calls per step in parentheses)")
+    labels = list(results)
+    print("| process | call | " + " | ".join(labels) + " |")
+    print("|---|---|" + "---:|" * len(labels))
+    for role in ("interface", "bridge", "vehicle"):
+        names: set[str] = set()
+        for label in labels:
+            for rep in results[label]:
+                names |= set(rep.get(role, {})) - {"n", "step loop", "other"}
+        for name in [*sorted(names), "other", "step loop"]:
+            cells = []
+            for label in labels:
+                vals = [rep[role][name] for rep in results[label] if name in rep.get(role, {})]
+                if not vals:
+                    cells.append("")
+                    continue
+                us = statistics.median(v[0] for v in vals)
+                calls = statistics.median(v[1] for v in vals)
+                cells.append(f"{us:.1f}" + (f" ({calls:.2f})" if calls and name != "step loop" else ""))
+            print(f"| {role} | {name} | " + " | ".join(cells) + " |")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--vehicles", type=int, default=8, help="N (default 8)")
@@ -317,6 +509,12 @@ def main(argv=None) -> int:
     p.add_argument("--interval", type=float, default=0.05, help="[s] sampling interval (default 0.05)")
     p.add_argument("--json", help="write every figure here")
     p.add_argument("--quick", action="store_true", help="smoke test: N = 2, 400 - 100 steps")
+    p.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="instead: the main thread's CPU per step by call (decode, validate, wait, ...) "
+        "in one --steps run per checkout and repeat",
+    )
     a = p.parse_args(argv)
     if a.quick:
         a.vehicles, a.steps, a.short, a.repeats = 2, 400, 100, 1
@@ -337,6 +535,18 @@ def main(argv=None) -> int:
                 d = work / f"s{steps}"
                 d.mkdir()
                 sc[steps] = write_scenario(d, a.vehicles, steps)
+            if a.breakdown:
+                runs_b: dict = {label: [] for label in labels}
+                for r in range(a.repeats):
+                    pairs = list(zip(labels, pythons, strict=True))
+                    for label, py in pairs[r % len(pairs) :] + pairs[: r % len(pairs)]:
+                        runs_b[label].append(measure_breakdown(py, sc[a.steps], work))
+                        print(f"  {label} repeat {r + 1} (breakdown)", flush=True)
+                print_breakdown(runs_b)
+                print(f"load avg at the end {os.getloadavg()[0]:.1f}")
+                if a.json:
+                    Path(a.json).write_text(json.dumps({"breakdown": runs_b}, indent=1))
+                return 0
             for r in range(a.repeats):
                 order = series[r % len(series) :] + series[: r % len(series)]
                 for label, py in order:
