@@ -349,8 +349,8 @@ PER_STEP = ["railvbi.v1.VehicleData", "railvbi.v1.BridgeData", "railvbi.v1.Solut
 
 
 def _same_decoding(got: Message, expected: Message) -> None:
-    """The same message as the protobuf decoders give: field order, types, arrays bit for bit
-    and read-only."""
+    """The same message as the protobuf decoders give: field order, types, arrays bit for bit,
+    read-only and aligned."""
     assert type(got) is type(expected)
     assert list(got.__dict__) == list(expected.__dict__)
     for name, value in got.__dict__.items():
@@ -359,6 +359,7 @@ def _same_decoding(got: Message, expected: Message) -> None:
             assert value.dtype == other.dtype and value.shape == other.shape, name
             assert value.tobytes() == other.tobytes(), name
             assert not value.flags.writeable and not other.flags.writeable, name
+            assert value.flags.aligned, name  # as protobuf's: numpy computes with them alike
         else:
             assert type(value) is type(other), name
             assert value == other or (value != value and other != other), name

@@ -634,8 +634,8 @@ def _decode_canonical(cls: type[Message], data: Any) -> Any:
                 if code == _C_DOUBLES:
                     if size % 8:
                         return None
-                    if size:  # a view of the immutable bytes: read-only
-                        values[name] = np.frombuffer(data, _F64, size >> 3, i)
+                    if size:  # its own bytes (aligned, as protobuf's), read-only
+                        values[name] = np.frombuffer(data[i:j], _F64)
                 elif size and max(data[i:j]) < 0x80:  # every value below 128: a byte each
                     array = np.frombuffer(data, np.uint8, size, i).astype(np.int64)
                     array.flags.writeable = False
