@@ -59,18 +59,25 @@ def test_cutoff_rule():
     assert en1991.acceleration_cutoff([25.0, 30.0, 35.0]) == 37.5
 
 
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
 @pytest.mark.parametrize(
     ("dt", "cutoff", "n"),
     [(4.1e-4, 30.0, 15_000), (1e-3, 30.0, 3_000), (1e-3, 43.0, 40), (2e-3, 120.0, 500)],
 )
-def test_filter_equals_scipy_sosfiltfilt(dt, cutoff, n):
-    """The filter (numpy only: the parallel form's poles as first-order recursions) gives what
-    scipy.signal.sosfiltfilt gives with butter's sections, odd padding of 6 cut-off periods
-    (fewer on a short record), to 1e-10 of the largest value: long and short records, a
-    cut-off near the Nyquist frequency, 2D input."""
+def test_filter_equals_scipy_sosfiltfilt(dt, cutoff, n, path, monkeypatch):
+    """The filter gives what scipy.signal.sosfiltfilt gives with butter's sections, odd padding
+    of 6 cut-off periods (fewer on a short record), to 1e-10 of the largest value: long and
+    short records, a cut-off near the Nyquist frequency, 2D input; both ways it runs: the
+    compiled section loop of scipy (loaded without scipy.signal) and, where that is not
+    available, numpy (the parallel form's poles as first-order recursions)."""
     import math
 
     from scipy.signal import butter, sosfiltfilt
+
+    if path == "numpy":
+        monkeypatch.setattr(en1991, "compiled_sosfilt", lambda: None)
+    else:
+        assert en1991.compiled_sosfilt() is not None  # (this scipy has it)
 
     rng = np.random.default_rng(5)
     a = np.cumsum(rng.standard_normal((n, 3)), axis=0) + 5.0 * rng.standard_normal((n, 3))
@@ -91,3 +98,30 @@ def test_butterworth_design_equals_scipy_butter():
     _, poles, _ = butter(4, 33.5, fs=2439.0, output="zpk")
     np.testing.assert_allclose(np.sort_complex(p), np.sort_complex(poles[poles.imag > 0]), rtol=1e-11)
     assert k0 + 2.0 * float(np.real(np.sum(r / (1.0 - p)))) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_butterworth_sections_equal_scipy_butter_and_sosfilt_zi():
+    """The two sections (gain in the first, the pole pair nearest the unit circle last) and their
+    steady-state states are butter(..., output="sos")'s and sosfilt_zi's."""
+    from scipy.signal import butter, sosfilt_zi
+
+    sos, zi = en1991.butterworth_sections(33.5, 2439.0)
+    ref = butter(4, 33.5, fs=2439.0, output="sos")
+    np.testing.assert_allclose(sos, ref, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(zi, sosfilt_zi(ref), rtol=1e-10, atol=1e-14)
+
+
+def test_the_compiled_loop_is_loaded_without_scipy_signal():
+    """Loading the compiled loop does not import the scipy.signal package (about a second), in a
+    fresh interpreter."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from railvbi.standards import en1991; "
+        "assert en1991.compiled_sosfilt() is not None; "
+        "print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "['scipy.signal._sosfilt']"

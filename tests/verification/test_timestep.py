@@ -234,3 +234,67 @@ def test_the_deck_wide_envelope_does_not_depend_on_the_mesh():
 
     for (a20, x20), (a80, x80) in zip(peaks(20), peaks(80), strict=True):
         assert a20 == pytest.approx(a80, rel=1e-3) and x20 == pytest.approx(x80, abs=1e-9)
+
+
+def exact_beam(L: int, speed_kmh: float, train: str, dt: float | None = None):
+    """:func:`beam` validated for the exact modal engine (a sweep's ``--engine fast``)."""
+    m, EI, kind = SPANS[L]
+    run = {"speed": speed_kmh / 3.6}
+    if dt is not None:
+        run["dt"] = dt
+    raw = {
+        "run": run,
+        "bridge": {
+            "kind": "beam",
+            "spans": [float(L)],
+            "EI": EI,
+            "mass": m,
+            "elements_per_span": 20,
+            "damping": {"kind": "en1991", "bridge_type": kind, "delta_zeta": True},
+        },
+        "train": {"preset": train, "model": "moving_force"},
+    }
+    return validate(raw, exact_step=True)
+
+
+@pytest.mark.parametrize("L,train,speed", CASES, ids=[f"{c[0]}m-{c[1]}-{c[2]}" for c in CASES])
+def test_the_exact_engines_step_samples_the_converged_peaks(L, train, speed):
+    """The exact modal engine of moving forces takes 40 steps per cut-off period (1 / (40 f_c)
+    rounded down to two digits: the hand rule); at that step its deck-wide filtered peak and
+    peak displacement are within 0.5% of those at a quarter of the step (measured: 0.03% at
+    most on these six cases; the sampling bound for a component at the cut-off is 0.31%)."""
+    sc = exact_beam(L, speed, train)
+    rule = sc.run["dt_rule"]
+    assert rule["governing"] == "cut-off" and "40 steps per period" in rule["statement"]
+    exact = 1.0 / (40 * rule["cutoff_hz"])
+    e = math.floor(math.log10(exact)) - 1
+    assert sc.run["dt"] == pytest.approx(math.floor(exact / 10.0**e + 1e-9) * 10.0**e, rel=1e-9)
+    assert sc.run["dt"] > beam(L, speed, train).run["dt"]  # coarser than the step engine's
+    fine = exact_beam(L, speed, train, dt=sc.run["dt"] / 4)
+    peaks = []
+    for s in (sc, fine):
+        r = fast_engine(s.with_deck())
+        a = en1991.filter_acceleration(r.a, s.run["dt"], rule["cutoff_hz"])
+        peaks.append((float(np.abs(a).max()), float(np.abs(r.u).max())))
+    (a1, u1), (a4, u4) = peaks
+    assert abs(a1 - a4) / a4 < 0.005, (a1, a4)
+    assert abs(u1 - u4) / u4 < 0.005, (u1, u4)
+
+
+def test_a_fast_sweep_states_the_exact_rule_and_interaction_keeps_the_step_rule():
+    """A sweep on the fast engine with moving forces runs at the exact rule's step (0.83 ms on
+    the 20 m beam: 40 steps per 30 Hz period) and states it; with vehicle models (the llm step
+    of the step engine) the step rule's 80 stays."""
+    import railvbi
+
+    sc20 = SCENARIOS / "hslm-20m-simply-supported.toml"
+    res = railvbi.sweep(sc20, "HSLM-A1", [200.0, 300.0], engine="fast", overrides=["run.dt=auto"])
+    assert {r["dt"] for r in res.rows} == {0.00083}
+    assert res.meta["dt"] == 0.00083 and "40 steps per period" in res.meta["dt_rule"]["statement"]
+    assert not any("coarser than the time step rule" in w for w in res.meta["warnings"])
+    step = railvbi.sweep(sc20, "HSLM-A1", [200.0], overrides=["run.dt=auto"])
+    assert {r["dt"] for r in step.rows} == {0.00041}
+    raw = {**exact_beam(15, 200, "HSLM-A1").raw, "train": {"preset": "HSLM-A1", "model": "sprung_mass"}}
+    raw["run"] = {**raw["run"], "integrator": "generalized-alpha"}
+    inter = validate(raw, exact_step=True)
+    assert "80 steps per period" in inter.run["dt_rule"]["statement"]

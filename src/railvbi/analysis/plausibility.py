@@ -143,8 +143,10 @@ def _vehicle_masses(v: dict) -> list[tuple[str, float]]:
     return []
 
 
-def plausibility(sc: Scenario) -> list[Finding]:
-    """Findings for values that are legal but probably not what was meant (module docstring)."""
+def plausibility(sc: Scenario, exact_step: bool = False) -> list[Finding]:
+    """Findings for values that are legal but probably not what was meant (module docstring).
+    ``exact_step``: the run's engine is the exact modal engine of moving forces (its time step
+    rule: :func:`railvbi.scenario.timestep.time_step_rule` with ``exact``)."""
     out: list[Finding] = []
     run, b = sc.run, sc.bridge
     v, dt = run["speed"], run["dt"]
@@ -158,7 +160,7 @@ def plausibility(sc: Scenario) -> list[Finding]:
                 f"m/s? ({v:g} km/h = {v / 3.6:.4g} m/s)",
             )
         )
-    out += _dt_rule(sc)
+    out += _dt_rule(sc, exact_step)
     d = b.get("damping") or {}
     if "delta_zeta" in d.get("statement", "") and any(v["kind"] != "moving_force" for v in sc.vehicles):
         out.append(
@@ -327,7 +329,7 @@ def one_per_cause(findings: list[Finding]) -> list[Finding]:
     return out
 
 
-def _dt_rule(sc: Scenario) -> list[Finding]:
+def _dt_rule(sc: Scenario, exact: bool = False) -> list[Finding]:
     """The ``dt-rule`` rule: a given ``run.dt`` coarser than the time step rule
     (:mod:`railvbi.scenario.timestep`) is kept and warned of."""
     if sc.run.get("dt_rule") is not None:  # chosen by the rule
@@ -339,7 +341,7 @@ def _dt_rule(sc: Scenario) -> list[Finding]:
         return []
     try:
         with np.errstate(all="raise"):
-            rule = time_step_rule(sc)
+            rule = time_step_rule(sc, exact=exact)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError):
         return []  # the model checks report what cannot be computed
     dt = sc.run["dt"]

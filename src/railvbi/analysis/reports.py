@@ -250,10 +250,10 @@ def make_summary(
     }
 
 
-def dt_statement(sc: Scenario) -> dict:
+def dt_statement(sc: Scenario, exact: bool = False) -> dict:
     """summary.json ``dt_rule``: how ``run.dt`` was set: chosen by the time step rule
     (:mod:`railvbi.scenario.timestep`, with its statement), or given (with the rule's step
-    beside it, where it can be computed)."""
+    beside it, where it can be computed; ``exact``: the exact modal engine's rule)."""
     chosen = sc.run.get("dt_rule")
     if chosen is not None:
         return dict(chosen)
@@ -265,7 +265,7 @@ def dt_statement(sc: Scenario) -> dict:
         return out
     try:
         with np.errstate(all="raise"):
-            rule = time_step_rule(sc)
+            rule = time_step_rule(sc, exact=exact)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError):
         return out
     out["rule_dt"] = rule.dt

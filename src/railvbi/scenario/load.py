@@ -134,8 +134,13 @@ def read_raw(path, overrides=()) -> dict:
     return apply_overrides(raw, overrides, file)
 
 
-def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
-    """Validate a scenario given as a dict (the parsed TOML); raises :class:`ScenarioError`."""
+def validate(
+    raw: dict, file: str = "<scenario>", base_dir: Path | None = None, *, exact_step: bool = False
+) -> Scenario:
+    """Validate a scenario given as a dict (the parsed TOML); raises :class:`ScenarioError`.
+    ``exact_step``: ``run.dt`` left out is chosen for the exact modal engine of moving forces
+    (:func:`railvbi.scenario.timestep.time_step_rule` with ``exact``; a sweep's fast engine)
+    when every vehicle is a moving force."""
     base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
     for key in raw:
         if key not in TOP:
@@ -291,7 +296,8 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
     sc = Scenario(file, raw, run, bridge, tuple(vehicles), irr, tuple(mons), base_dir, (), contact)
     run["dt_rule"] = None
     if run["dt"] is None:  # chosen by the rule (scenario/timestep.py), stated in summary.json
-        run["dt_rule"] = _chosen_dt(sc)
+        exact = exact_step and all(v["kind"] == "moving_force" for v in sc.vehicles)
+        run["dt_rule"] = _chosen_dt(sc, exact)
         run["dt"] = run["dt_rule"]["dt"]
     _check_buildable(sc)
     return sc
@@ -320,13 +326,13 @@ def _check_external(v: dict, prefix: str, file: str) -> None:
         raise ScenarioError(file, f"{prefix}.dof_names", f"{len(names)} names for n_dof = {v['n_dof']}")
 
 
-def _chosen_dt(sc: Scenario) -> dict:
+def _chosen_dt(sc: Scenario, exact: bool = False) -> dict:
     """The time step rule of ``sc`` (``run.dt`` left out) as summary.json states it."""
     from railvbi.scenario.timestep import time_step_rule
 
     try:
         with np.errstate(all="raise"):
-            rule = time_step_rule(sc)
+            rule = time_step_rule(sc, exact=exact)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         raise ScenarioError(
             sc.path,

@@ -18,6 +18,16 @@ filtered peak deck accelerations to agree with the exact modal engine (``--engin
 the cut-off are not resolved on purpose: the check filters them out. The chosen step and the
 statement of the rule go to summary.json (``dt_rule``);
 a given ``run.dt`` coarser than the rule is kept and warned of (refused with ``--strict``).
+
+The exact modal engine of moving forces (a sweep's ``--engine fast`` with moving-force trains:
+``exact=True``) integrates each mode exactly for forces linear between samples, so its step does
+not integrate the response, it only samples it (the peaks and the EN filter's input): it takes
+``SAMPLES_PER_CUTOFF_PERIOD_EXACT`` = 40 steps per cut-off period (the axle and contact terms as
+above). A component at the cut-off itself, sampled 40 times a period, has its peak read at most
+1 - cos(pi / 40) = 0.31% low; measured on the 610 analyses of the 20 m HSLM sweep, the
+deck-wide filtered peaks at 40 steps differ from those at 160 by at most 0.14% (0.03% at 80),
+the peak displacements by 6e-5 (tests/verification/test_timestep.py checks the 10, 15 and 40 m
+spans).
 """
 
 from __future__ import annotations
@@ -30,8 +40,10 @@ from dataclasses import dataclass
 import numpy as np
 
 SAMPLES_PER_CUTOFF_PERIOD = 80
+SAMPLES_PER_CUTOFF_PERIOD_EXACT = 40  # the exact modal engine of moving forces (module docstring)
 SAMPLES_PER_AXLE_PERIOD = 20
 SAMPLES_PER_CONTACT_PERIOD = 20
+EXACT_NOTE = " (the exact modal engine: the step samples the response, it does not integrate it)"
 MAX_DT = 0.01  # [s]: the rule never chooses a coarser step
 MAX_RULE_DOFS = 100_000  # a larger 2D beam: run.dt must be given (no eigen-solve to choose it)
 
@@ -131,8 +143,9 @@ def _round_down(x: float) -> float:
     return float(f"{math.floor(x / 10.0**e + 1e-9)}e{e}")
 
 
-def time_step_rule(sc, speed: float | None = None) -> TimeStepRule:
-    """The time step ``sc`` needs at ``speed`` [m/s] (default ``run.speed``): module docstring."""
+def time_step_rule(sc, speed: float | None = None, exact: bool = False) -> TimeStepRule:
+    """The time step ``sc`` needs at ``speed`` [m/s] (default ``run.speed``): module docstring.
+    ``exact``: for the exact modal engine of moving forces (40 steps per cut-off period)."""
     from railvbi.standards.en1991 import acceleration_cutoff
 
     b = sc.bridge
@@ -141,7 +154,8 @@ def time_step_rule(sc, speed: float | None = None) -> TimeStepRule:
     v = float(speed if speed is not None else sc.run["speed"])
     f = cached_frequencies(sc)
     fc = acceleration_cutoff(f)
-    cands = [("cut-off", fc, SAMPLES_PER_CUTOFF_PERIOD)]
+    n_fc = SAMPLES_PER_CUTOFF_PERIOD_EXACT if exact else SAMPLES_PER_CUTOFF_PERIOD
+    cands = [("cut-off", fc, n_fc)]
     train = sc.build_train()
     x = np.unique(np.concatenate([tv.contact_x0 for tv in train.vehicles]))
     gaps = [float(np.diff(x).min())] if x.size > 1 else []
@@ -153,8 +167,8 @@ def time_step_rule(sc, speed: float | None = None) -> TimeStepRule:
     name, f_g, n = max(cands, key=lambda c: c[1] * c[2])  # the smallest step
     dt = min(MAX_DT, _round_down(1.0 / (f_g * n)))
     parts = [
-        f"{SAMPLES_PER_CUTOFF_PERIOD} steps per period of the EN cut-off {fc:.4g} Hz "
-        f"(max(30 Hz, 1.5 f1, f3), f1 = {f[0]:.4g} Hz)"
+        f"{n_fc} steps per period of the EN cut-off {fc:.4g} Hz "
+        f"(max(30 Hz, 1.5 f1, f3), f1 = {f[0]:.4g} Hz)" + (EXACT_NOTE if exact else "")
     ]
     if gaps and min(gaps) > 0:
         parts.append(

@@ -21,9 +21,11 @@ frequency of the member).
 
 The acceleration filter (:func:`filter_acceleration`): a Butterworth low-pass of order 4
 (``scipy.signal.butter``'s design), applied forward and backward as ``scipy.signal.sosfiltfilt``
-applies it (zero phase, magnitude squared), computed with numpy (its four poles as first-order
-recursions: :func:`butterworth_poles`). The design frequency is set so that the
-forward-backward response is -3 dB (gain 1/sqrt 2) exactly at the cut-off f_c:
+applies it (zero phase, magnitude squared): by scipy's compiled loop over second-order sections
+(:func:`compiled_sosfilt`, loaded without the scipy.signal package, which takes about a second
+to import; sections :func:`butterworth_sections`), or, where that loop is not available, in
+numpy (its four poles as first-order recursions: :func:`butterworth_poles`). The design
+frequency is set so that the forward-backward response is -3 dB (gain 1/sqrt 2) exactly at the cut-off f_c:
 |H(f)|^2 = 1 / (1 + (f/f_d)^8) with f_d = f_c / (sqrt(2) - 1)^(1/8). Edges: odd extension of
 the signal (``padtype="odd"``) over 6 periods of the cut-off at each end (fewer if the record is
 shorter). A cut-off at or above the Nyquist frequency leaves the signal unchanged.
@@ -87,19 +89,19 @@ def filter_acceleration(a, dt: float, cutoff_hz: float) -> np.ndarray:
     ``dt`` [s] at ``cutoff_hz`` (module docstring). Returns a new array.
 
     What ``scipy.signal.sosfiltfilt(butter(4, f_d, fs=1/dt, output="sos"), a, axis=0,
-    padtype="odd", padlen=pad)`` gives (to round-off), computed with numpy only (scipy.signal
-    takes about a second to import): the filter in parallel form, k0 + sum over its four poles
-    p_i of r_i / (1 - p_i z^-1) (:func:`butterworth_poles`), each pole a first-order recursion
-    (:func:`railvbi.numerics.recursion.linear_recursion`, two of them: the others are their
-    complex conjugates), started, as sosfiltfilt starts its sections, in the steady state of
-    the first sample of each pass."""
+    padtype="odd", padlen=pad)`` gives (to round-off), without importing scipy.signal (about a
+    second): its compiled section loop (:func:`compiled_sosfilt`) run forward and backward on
+    :func:`butterworth_sections`, each pass started in the steady state of its first sample, as
+    sosfiltfilt starts it; where that loop is not available, numpy: the filter in parallel form,
+    k0 + sum over its four poles p_i of r_i / (1 - p_i z^-1) (:func:`butterworth_poles`), each
+    pole a first-order recursion (:func:`railvbi.numerics.recursion.linear_recursion`, two of
+    them: the others are their complex conjugates), started the same way."""
     a = np.asarray(a, dtype=float)
     fs = 1.0 / dt
     f_design = cutoff_hz / (math.sqrt(2.0) - 1.0) ** (1.0 / (2 * FILTER_ORDER))
     if f_design >= 0.5 * fs or a.shape[0] < 2:
         return a.copy()
     pad = min(a.shape[0] - 1, FILTER_PAD_PERIODS * math.ceil(fs / cutoff_hz))
-    k0, p, r = butterworth_poles(f_design, fs)
     shape = a.shape
     x = a.reshape(shape[0], -1).T  # (columns, samples): time along the rows
     if pad > 0:  # odd extension (scipy.signal's odd_ext)
@@ -107,11 +109,97 @@ def filter_acceleration(a, dt: float, cutoff_hz: float) -> np.ndarray:
             (2.0 * x[:, :1] - x[:, pad:0:-1], x, 2.0 * x[:, -1:] - x[:, -2 : -(pad + 2) : -1]),
             axis=1,
         )
-    y = _parallel_pass(x, k0, p, r)
-    y = _parallel_pass(y[:, ::-1], k0, p, r)[:, ::-1]
+    loop = compiled_sosfilt()
+    if loop is not None:  # the compiled loop, as sosfiltfilt runs it
+        sos, zi = butterworth_sections(f_design, fs)
+        sos = np.array(sos)  # (a writeable copy: the compiled loop takes no read-only buffer)
+        y = np.array(x, dtype=float, order="C")  # (filtered in place)
+        loop(sos, y, np.ascontiguousarray(zi[None] * y[:, :1, None]))
+        y = np.ascontiguousarray(y[:, ::-1])
+        loop(sos, y, np.ascontiguousarray(zi[None] * y[:, :1, None]))
+        y = y[:, ::-1]
+    else:
+        k0, p, r = butterworth_poles(f_design, fs)
+        y = _parallel_pass(x, k0, p, r)
+        y = _parallel_pass(y[:, ::-1], k0, p, r)[:, ::-1]
     if pad > 0:
         y = y[:, pad:-pad]
     return np.ascontiguousarray(y.T).reshape(shape)
+
+
+@functools.lru_cache(maxsize=1)
+def compiled_sosfilt():
+    """scipy.signal's compiled second-order-section loop (the private ``_sosfilt(sos, x, zi)``
+    that ``scipy.signal.sosfilt`` calls: x (signals, samples) and zi (signals, sections, 2),
+    both C-ordered, filtered in place), loaded from its file without importing the
+    ``scipy.signal`` package, whose import takes about a second (the same module object when
+    scipy.signal is imported later); None if it cannot be found, loaded or called as expected,
+    or if it does not give what :func:`_parallel_pass` gives on a probe signal to 1e-12 (the
+    filter then runs in numpy: about 5x slower on a sweep's analyses)."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    try:
+        mod = sys.modules.get("scipy.signal._sosfilt")
+        if mod is None:
+            import scipy
+
+            found = sorted((Path(scipy.__file__).parent / "signal").glob("_sosfilt.*"))
+            found = [f for f in found if f.suffix in (".so", ".pyd")]
+            if not found:
+                return None
+            spec = importlib.util.spec_from_file_location("scipy.signal._sosfilt", found[0])
+            if spec is None or spec.loader is None:
+                return None
+            mod = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(mod)
+        loop = mod._sosfilt
+        # the probe: a step and a ramp at 30 Hz sampled at 1 kHz, against the numpy recursion
+        f_design = 30.0 / (math.sqrt(2.0) - 1.0) ** (1.0 / (2 * FILTER_ORDER))
+        sos, zi = butterworth_sections(f_design, 1000.0)
+        x = np.vstack([np.ones(400), np.linspace(-1.0, 3.0, 400) ** 2])
+        y = x.copy()
+        loop(np.array(sos), y, np.ascontiguousarray(zi[None] * y[:, :1, None]))
+        want = _parallel_pass(x, *butterworth_poles(f_design, 1000.0))
+        if not np.allclose(y, want, rtol=0.0, atol=1e-12 * np.abs(want).max()):
+            return None
+        return loop
+    except Exception:  # (a scipy without it, another signature: the numpy recursion)
+        return None
+
+
+@functools.lru_cache(maxsize=64)
+def butterworth_sections(f_design: float, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """The filter of :func:`butterworth_poles` as two second-order sections (sos (2, 6): b0 b1
+    b2 a0 a1 a2 per section, the zeros at z = -1, the gain in the first section, as
+    ``scipy.signal.butter(..., output="sos")`` gives) and the state of each section in the
+    steady state of a unit input (zi (2, 2), what ``scipy.signal.sosfilt_zi`` gives): the
+    transposed direct form II, z2 = b2 - a2 G, z1 = b1 - a1 G + z2 with G the section's DC
+    gain, each section's scaled by the DC gain of those before it."""
+    N = FILTER_ORDER
+    m = np.arange(-N + 1, N, 2)
+    warped = 4.0 * math.tan(math.pi * (f_design / (0.5 * fs)) / 2.0)
+    pa = -np.exp(1j * np.pi * m / (2 * N)) * warped
+    pz = (4.0 + pa) / (4.0 - pa)
+    k = warped**N * float(np.real(1.0 / np.prod(4.0 - pa)))
+    up = pz[pz.imag > 0]
+    up = up[np.argsort(np.abs(up))]  # (the pole pair nearest the unit circle last)
+    sos = np.zeros((up.size, 6))
+    zi = np.zeros((up.size, 2))
+    scale = 1.0
+    for i, q in enumerate(up):
+        g = k if i == 0 else 1.0
+        b = np.array([g, 2.0 * g, g])
+        a = np.array([1.0, -2.0 * q.real, abs(q) ** 2])
+        sos[i] = np.concatenate([b, a])
+        G = b.sum() / a.sum()
+        z2 = b[2] - a[2] * G
+        zi[i] = scale * np.array([b[1] - a[1] * G + z2, z2])
+        scale *= G
+    sos.setflags(write=False)
+    zi.setflags(write=False)
+    return sos, zi
 
 
 def _parallel_pass(x: np.ndarray, k0: float, p: np.ndarray, r: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ def envelope(ctx: Context, analysis: Analysis, sc: Scenario, r: Response | Modal
         "speed_m_s": sc.run["speed"],
         "steps": int(r.t.size - 1),
     }
-    static = ctx.static[analysis.train]
+    static = static_of(ctx, analysis.train, sc)
     for k, i in enumerate(columns):
         label = sc.monitors[i].label
         u_max = float(pk.u[k])
@@ -72,6 +72,27 @@ def bridge_frequencies(sc: Scenario, n: int = 3) -> tuple[float, ...]:
 
 
 STATIC_STEP = 0.01  # train position step of the static companion [m]
+
+_STATIC: dict[tuple, list[float]] = {}  # (scenario, train, model) -> static companion, per process
+
+
+def static_of(ctx: Context, train: str, sc: Scenario) -> list[float]:
+    """The static companion of ``train`` (:func:`static_envelope` at every monitor and deck point
+    of the analysis scenario ``sc``): from the context when the sweep computed it before the
+    analyses (the first train: the check of the bridge's numerics), else computed once per
+    process where the train's analyses run (it depends on the train, the bridge and the deck
+    points, not on the speed or the step; same numbers in any process)."""
+    got = ctx.static.get(train)
+    if got is not None:
+        return got
+    import json
+
+    raw = {k: v for k, v in ctx.raw.items() if k != "run"}  # (the speed and the step do not matter)
+    key = (ctx.file, json.dumps(raw, sort_keys=True, default=str), train, ctx.model)
+    got = _STATIC.get(key)
+    if got is None:
+        got = _STATIC[key] = static_envelope(sc)
+    return got
 
 
 def static_envelope(sc: Scenario) -> list[float]:

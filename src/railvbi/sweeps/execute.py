@@ -174,6 +174,12 @@ def check_resolution(sc: Scenario, speeds, cutoff: float) -> None:
         )
 
 
+def exact_engine(sc: Scenario, engine: str) -> bool:
+    """Whether ``engine`` integrates ``sc`` exactly (the fast engine on moving forces: its time
+    step rule is :func:`railvbi.scenario.timestep.time_step_rule` with ``exact``)."""
+    return engine == "fast" and all(v["kind"] == "moving_force" for v in sc.vehicles)
+
+
 def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> None:
     """The checks of a run (:func:`railvbi.analysis.checks.preflight`) on each train's slowest and
     fastest analysis; each warning once. The fast engine is checked for plausibility only (the
@@ -215,7 +221,7 @@ def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> Non
                         f"{sc.path}: analysis {t} at {v:g} km/h refused: {what}"
                         + (" (--force runs it anyway)" if math.isfinite(steps) else "")
                     )
-                findings = plausibility(sc)
+                findings = plausibility(sc, exact_step=exact_engine(sc, engine))
                 if strict and findings:
                     raise Implausible(f"{sc.path}: {findings[0]} [--strict]")
                 for f in findings:
@@ -371,7 +377,7 @@ def _run_sweep(
         base_raw["train"] = {**base_raw["train"], "preset": trains[0]}
     base = validate(base_raw, str(path), path.parent)
     base = Scenario(base.path, raw, *_fields_after_raw(base))
-    ctx0 = Context(base.raw, base.path, str(base.base_dir), model, (), 0.0, 0.0, {})
+    ctx0 = Context(base.raw, base.path, str(base.base_dir), model, (), 0.0, 0.0, {}, engine)
     # every train must build on this scenario (model offered, HSLM-B span): fail before running
     firsts = {t: analysis_scenario(ctx0, Analysis(0, t, speeds[0])) for t in trains}
     kept: list[str] = []  # every warning of the sweep goes to envelopes.json and the report
@@ -387,8 +393,9 @@ def _run_sweep(
     with numerics(modes_error(base)):  # the bridge's modes and the static companion: before any analysis
         freqs = bridge_frequencies(base, 3)
         cutoff = en1991.acceleration_cutoff(freqs)
-        check_resolution(base, speeds, cutoff)
-        static = {t: static_envelope(sc.with_deck()) for t, sc in firsts.items()}
+        check_resolution(firsts[trains[0]], speeds, cutoff)
+        # the first train's (the others where their analyses run: envelopes.static_of)
+        static = {trains[0]: static_envelope(firsts[trains[0]].with_deck())}
     track_form = base.bridge.get("track_form", "ballasted")
     limit = en1991.DECK_ACCELERATION_LIMITS[track_form]
     spec = definition(base, overrides, trains, model, speeds, engine)
@@ -489,8 +496,8 @@ def _run_sweep(
         "criteria": to_json(criteria),
         "verdict": overall(criteria),
         "inputs": _inputs(base),
-        "dt": base.run["dt"],
-        "dt_rule": dt_statement(base),
+        "dt": firsts[trains[0]].run["dt"],  # (the rule's, for the engine and model)
+        "dt_rule": dt_statement(firsts[trains[0]], exact=exact_engine(firsts[trains[0]], engine)),
         "deck_envelope": (
             f"every monitor and {len(base.deck_points)} deck points (Scenario.deck_points: at "
             "least 40 intervals per span, at most 0.5 m apart)"
@@ -695,7 +702,9 @@ def _run_pool(
     looking for results, so that the workers' start-up is not waited for and no process idles
     (measured: two workers and a waiting parent were slower than one process on 2 cores).
     ``warm_report``: behind the last chunks, each worker imports the report's drawing (the
-    workers of the caller's ``pool`` then draw the report's plots)."""
+    workers of the caller's ``pool`` then draw the report's plots), and this process does it
+    before its first share of analyses (the workers take more chunks meanwhile: about half a
+    second less at the end of a fast sweep)."""
     import collections
 
     jobs = min(jobs, len(todo))  # (no more processes at work than analyses)
@@ -703,6 +712,7 @@ def _run_pool(
     if own:
         pool = _start_workers(ctx.engine, jobs)
     size = 1 if ctx.engine != "fast" else max(1, min(MAX_CHUNK, len(todo) // (8 * jobs)))
+    warm_parent = warm_report and not own  # this process draws the report's first plot
     queue = collections.deque(todo[i : i + size] for i in range(0, len(todo), size))
     try:
         pending: list = []
@@ -721,6 +731,10 @@ def _run_pool(
                     record(rec)
                 last = time.monotonic()
             if done:
+                continue
+            if queue and warm_parent:  # (the report's drawing imported while workers compute)
+                _warm_report()
+                warm_parent = False
                 continue
             if queue:  # this process's share
                 for a in queue.pop():  # (from the end: the workers take from the front)

@@ -103,7 +103,7 @@ def analysis_scenario(ctx: Context, analysis: Analysis) -> Scenario:
         raw["train"]["model"] = ctx.model
     raw["run"]["speed"] = analysis.speed_kmh * KMH
     raw["run"].pop("duration", None)
-    return validate(raw, ctx.file, Path(ctx.base_dir))
+    return validate(raw, ctx.file, Path(ctx.base_dir), exact_step=ctx.engine == "fast")
 
 
 def resolved_model(train: str, model: str | None) -> str:

@@ -34,6 +34,15 @@ DPI = 110
 LAYOUT = {"left": 0.09, "right": 0.97, "bottom": 0.07, "top": 0.93, "hspace": 0.22}
 
 
+# the titles at a fixed height above their axes (matplotlib otherwise places each anew at every
+# draw, measuring the tick labels: a fifth of a plot's drawing)
+TITLE_Y = 1.0
+
+# PNG compression: zlib level 1 (the default 6 took a tenth of a plot's time for files about
+# a third smaller)
+PNG_OPTIONS = {"compress_level": 1}
+
+
 def _colors(n: int) -> list:
     if n <= 10:
         return [matplotlib.colormaps["tab10"](i) for i in range(n)]
@@ -49,9 +58,18 @@ def _by_train(rows: list[dict]) -> dict[str, list[dict]]:
 
 def _mark_resonances(ax, meta: dict, color: dict, v_lo: float, v_hi: float) -> None:
     for train, res in meta.get("resonances", {}).items():
-        for r in res:
-            if v_lo <= r["speed_kmh"] <= v_hi:
-                ax.axvline(r["speed_kmh"], color=color[train], ls=":", lw=0.9, alpha=0.8)
+        v = [r["speed_kmh"] for r in res if v_lo <= r["speed_kmh"] <= v_hi]
+        if v:  # (one collection per train: as many axvline calls took 10% of a plot's drawing)
+            ax.vlines(
+                v,
+                0,
+                1,
+                transform=ax.get_xaxis_transform(),
+                colors=[color[train]],
+                linestyles=":",
+                lw=0.9,
+                alpha=0.8,
+            )
 
 
 def monitor_figure(rows: list[dict], meta: dict, label: str | None) -> Figure:
@@ -87,11 +105,13 @@ def monitor_figure(rows: list[dict], meta: dict, label: str | None) -> Figure:
         _mark_resonances(ax, meta, color, lo, hi)
         ax.grid(True, alpha=0.4)
     ax_u.set_ylabel("max |u$_z$| [mm]")
-    ax_u.set_title(f"Peak deck displacement {where} (dashed: static companion)")
+    ax_u.set_title(f"Peak deck displacement {where} (dashed: static companion)", y=TITLE_Y)
     ax_a.set_ylabel("max |a$_z$| filtered [m/s²]")
-    ax_a.set_title(f"Peak deck acceleration, filtered at {meta['acceleration_cutoff_hz']:.4g} Hz")
+    ax_a.set_title(
+        f"Peak deck acceleration, filtered at {meta['acceleration_cutoff_hz']:.4g} Hz", y=TITLE_Y
+    )
     ax_e.set_ylabel("u$_{dyn}$ / u$_{stat}$ [-]")
-    ax_e.set_title("Dynamic enhancement")
+    ax_e.set_title("Dynamic enhancement", y=TITLE_Y)
     ax_e.set_xlabel("speed [km/h]   (dotted: resonance speeds f1 λ / i)")
     ncol = max(1, -(-len(groups) // 6))
     ax_u.legend(fontsize="small", ncol=ncol)
@@ -139,9 +159,9 @@ def vehicles_figure(rows: list[dict], meta: dict) -> Figure | None:
         ax_c.text(ax_c.get_xlim()[0], value, f" {name}", va="bottom", fontsize="small", color="0.3")
     ax_w.axhline(1.0, color="0.4", lw=0.8)
     ax_c.set_ylabel("max |car-body a$_z$| [m/s²]")
-    ax_c.set_title("Car-body vertical acceleration (EN 1990 A2 comfort levels)")
+    ax_c.set_title("Car-body vertical acceleration (EN 1990 A2 comfort levels)", y=TITLE_Y)
     ax_w.set_ylabel("wheel force / static [-]")
-    ax_w.set_title("Wheel-force ratios (1 - min = unloading)")
+    ax_w.set_title("Wheel-force ratios (1 - min = unloading)", y=TITLE_Y)
     ax_w.set_xlabel("speed [km/h]")
     for ax in (ax_c, ax_w):
         ax.grid(True, alpha=0.4)
@@ -156,7 +176,7 @@ def _png(fig: Figure) -> tuple[bytes, object]:
     import numpy as np
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
+    fig.savefig(buf, format="png", dpi=DPI, pil_kwargs=dict(PNG_OPTIONS))
     px = np.asarray(fig.canvas.buffer_rgba())
     if (px[..., 3] == 255).all():  # (no alpha channel for the PDF to encode as a soft mask)
         return buf.getvalue(), np.ascontiguousarray(px[..., :3])
@@ -184,10 +204,18 @@ def render(rows: list[dict], meta: dict, what: str | None) -> tuple[bytes, objec
 
 
 def warm_up() -> None:
-    """Import what drawing needs (a sweep's worker does it while the last analyses run)."""
-    fig = Figure(figsize=(1, 1), dpi=DPI)
+    """Import what drawing needs and draw once what the plots draw (fonts, text, mathtext,
+    markers, a legend, PNG): a sweep's processes do it while analyses run."""
+    fig = Figure(figsize=(2, 2), dpi=DPI)
     FigureCanvasAgg(fig)
-    fig.subplots().plot([0, 1], [0, 1], "-o", label="x")
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1], "-o", ms=2.5, label="x")
+    ax.vlines([0.5], 0, 1, transform=ax.get_xaxis_transform(), linestyles=":")
+    ax.set_ylabel("max |u$_z$| [m/s²]")
+    ax.set_title("x", y=TITLE_Y)
+    ax.legend(fontsize="small")
+    fig.suptitle("x")
+    fig.savefig(io.BytesIO(), format="png", dpi=DPI, pil_kwargs=dict(PNG_OPTIONS))
 
 
 def write_report(out: Path, rows: list[dict], meta: dict, pool=None) -> list[Path]:
@@ -320,7 +348,11 @@ def _pdf(rows: list[dict], meta: dict, pixels) -> bytes:
         for px in pixels:
             h, w = px.shape[:2]
             fig = Figure(figsize=(w / DPI, h / DPI), dpi=DPI)
-            fig.figimage(px, resize=False)
+            ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+            ax.set_axis_off()
+            # interpolation "none": the PDF takes the pixels as they are (figimage resampled
+            # them first, a fifth of the report's time)
+            ax.imshow(px, interpolation="none", aspect="auto")
             pdf.savefig(fig, dpi=DPI)
     return buf.getvalue()
 
