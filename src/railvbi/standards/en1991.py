@@ -25,7 +25,8 @@ applies it (zero phase, magnitude squared): by scipy's compiled loop over second
 (:func:`compiled_sosfilt`, loaded without the scipy.signal package, which takes about a second
 to import; sections :func:`butterworth_sections`), or, where that loop is not available, in
 numpy (its four poles as first-order recursions: :func:`butterworth_poles`). The design
-frequency is set so that the forward-backward response is -3 dB (gain 1/sqrt 2) exactly at the cut-off f_c:
+frequency is set so that the forward-backward response is -3 dB (gain 1/sqrt 2) exactly at the
+cut-off f_c:
 |H(f)|^2 = 1 / (1 + (f/f_d)^8) with f_d = f_c / (sqrt(2) - 1)^(1/8). Edges: odd extension of
 the signal (``padtype="odd"``) over 6 periods of the cut-off at each end (fewer if the record is
 shorter). A cut-off at or above the Nyquist frequency leaves the signal unchanged.
