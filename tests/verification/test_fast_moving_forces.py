@@ -66,12 +66,25 @@ def ramp_response(t, c, omega, zeta):
     return q, c * t - 2 * zeta * omega * dq - omega**2 * q
 
 
+@pytest.fixture(params=["compiled", "numpy"])
+def stepping(request, monkeypatch):
+    """Both ways the modes are stepped: scipy's compiled section loop (the default where it
+    loads) and the numpy recursions (without it)."""
+    from railvbi.standards import en1991
+
+    if request.param == "numpy":
+        monkeypatch.setattr(en1991, "compiled_sosfilt", lambda: None)
+    else:
+        assert en1991.compiled_sosfilt() is not None
+    return request.param
+
+
 @pytest.mark.parametrize("omega_dt", [0.002, 0.2, 3.0, 60.0])
 @pytest.mark.parametrize("zeta", [0.0, 0.01, 0.3])
-def test_exact_recurrence_matches_closed_form_ramp_response(omega_dt, zeta):
+def test_exact_recurrence_matches_closed_form_ramp_response(omega_dt, zeta, stepping):
     """The first-order-hold recurrence is exact for a force linear in time: one mode under
     f = c t from rest, displacement and acceleration within 1e-9 of the closed form, from slow
-    (omega dt = 0.002) to far above the sampling rate (omega dt = 60)."""
+    (omega dt = 0.002) to far above the sampling rate (omega dt = 60), both ways of stepping."""
     dt = 1e-3
     omega = omega_dt / dt
     basis = ModalBasis(np.array([omega]), np.array([zeta]), 1.0, lambda x: np.ones((len(x), 1)))
@@ -83,7 +96,7 @@ def test_exact_recurrence_matches_closed_form_ramp_response(omega_dt, zeta):
     assert np.max(np.abs(qa[:, 0] - a_ref)) <= 1e-9 * np.max(np.abs(a_ref)) + 1e-12 * c
 
 
-def test_overdamped_mode_matches_closed_form_ramp_response():
+def test_overdamped_mode_matches_closed_form_ramp_response(stepping):
     """A mode without a complex pole pair (zeta = 1.5, stepped by the lfilter form) beside an
     underdamped one (stepped in eigenvector coordinates): both within 1e-9 of the closed-form
     response to f = c t from rest (overdamped: q = c / omega^2 (t - 2 zeta / omega) + A e^(s1 t)

@@ -86,6 +86,17 @@ class ModalBasis:
             self._cache[key] = _foh_filters(self.omega, self.zeta, float(dt))
         return self._cache[key]
 
+    def sections(self, dt: float) -> np.ndarray:
+        """:meth:`filters` as second-order sections for the compiled section loop: (2 n_modes,
+        1, 6), b0 b1 b2 a0 a1 a2 of q for each mode, then of q'' (once per step size;
+        writeable: the loop takes no read-only buffer, and does not write them)."""
+        key = ("sections", float(dt))
+        if key not in self._cache:
+            b_q, b_a, a = self.filters(dt)
+            sos = np.concatenate([np.hstack([b_q, a]), np.hstack([b_a, a])])
+            self._cache[key] = np.ascontiguousarray(sos[:, None, :])
+        return self._cache[key]
+
     def diagonal(self, dt: float) -> DiagonalSteps:
         """The modes' exact steps in eigenvector coordinates at step ``dt`` [s]
         (:class:`DiagonalSteps`; computed once per step size)."""
@@ -424,11 +435,22 @@ def modal_response(basis: ModalBasis, F: np.ndarray, dt: float, weights: np.ndar
     n_modes), from rest (F[0] must be 0): (q, q'') of shape (n_steps + 1, n_modes), or, with
     ``weights`` (n_modes, n_out), the superposed outputs (q @ weights, q'' @ weights).
 
-    The modes with a complex pole pair (all underdamped ones) are stepped together in eigenvector
-    coordinates (:class:`DiagonalSteps`, :func:`railvbi.numerics.recursion.linear_recursion`);
-    any other mode (overdamped, critically damped, rigid) through ``scipy.signal.lfilter``."""
+    Each mode's q and q'' are its force through two second-order sections (:func:`_foh_filters`:
+    the exact step's transfer functions) run by scipy's compiled section loop
+    (:func:`railvbi.standards.en1991.compiled_sosfilt`, loaded without scipy.signal; about 4x
+    faster than the recursions below, the same numbers to ~1e-12 of the largest value). Without
+    that loop, the modes with a complex pole pair (all underdamped ones) are stepped together in
+    eigenvector coordinates (:class:`DiagonalSteps`,
+    :func:`railvbi.numerics.recursion.linear_recursion`), any other mode (overdamped,
+    critically damped, rigid) through ``scipy.signal.lfilter``."""
     if np.any(F[0] != 0.0):
         raise FastEngineError("train: a load is on the bridge at t = 0 (the bridge starts at rest)")
+    from railvbi.standards.en1991 import compiled_sosfilt
+
+    loop = compiled_sosfilt()
+    if loop is not None and F.shape[0] > 1:
+        q, qa = _biquad_response(loop, basis.sections(dt), F)
+        return (q, qa) if weights is None else (q @ weights, qa @ weights)
     d = basis.diagonal(dt)
     q = np.zeros_like(F)
     qa = np.zeros_like(F)
@@ -452,6 +474,19 @@ def modal_response(basis: ModalBasis, F: np.ndarray, dt: float, weights: np.ndar
     if weights is None:
         return q, qa
     return q @ weights, qa @ weights
+
+
+def _biquad_response(loop, sections: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(q, q'') (n + 1, modes) of :func:`modal_response` by the compiled section loop ``loop``:
+    ``sections`` (2 modes, 1, 6) the sections of q (the first ``modes``) and of q'' (the
+    others), each row of the forces filtered in place from rest."""
+    m = F.shape[1]
+    X = np.empty((2 * m, F.shape[0]))
+    X[:m] = F.T
+    X[m:] = F.T
+    for row in range(2 * m):
+        loop(sections[row], X[row : row + 1], np.zeros((1, 1, 2)))
+    return np.ascontiguousarray(X[:m].T), np.ascontiguousarray(X[m:].T)
 
 
 def max_abs_product(Q: np.ndarray, W: np.ndarray, lower: float = 0.0) -> tuple[float, int]:
