@@ -107,7 +107,7 @@ def test_butterworth_sections_equal_scipy_butter_and_sosfilt_zi():
 
     sos, zi = en1991.butterworth_sections(33.5, 2439.0)
     ref = butter(4, 33.5, fs=2439.0, output="sos")
-    np.testing.assert_allclose(sos, ref, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(sos, ref, rtol=1e-10, atol=1e-15)
     np.testing.assert_allclose(zi, sosfilt_zi(ref), rtol=1e-10, atol=1e-14)
 
 

@@ -137,6 +137,23 @@ def contact_frequencies(sc, train) -> list[tuple[str, float]]:
     return out
 
 
+_TRAIN_TERMS: dict[str, tuple[list[float], list[tuple[str, float]]]] = {}
+
+
+def _train_terms(sc) -> tuple[list[float], list[tuple[str, float]]]:
+    """The train's part of the rule: ([the shortest distance between two contacts] or [], the
+    compliant contacts' frequencies :func:`contact_frequencies`), once per train and contact
+    table in this process (a sweep asks for every speed of each train)."""
+    key = json.dumps([sc.vehicles, sc.contact], sort_keys=True, default=str)
+    got = _TRAIN_TERMS.get(key)
+    if got is None:
+        train = sc.build_train()
+        x = np.unique(np.concatenate([tv.contact_x0 for tv in train.vehicles]))
+        gaps = [float(np.diff(x).min())] if x.size > 1 else []
+        got = _TRAIN_TERMS[key] = (gaps, contact_frequencies(sc, train))
+    return got
+
+
 def _round_down(x: float) -> float:
     """``x`` > 0 rounded down to two significant digits (0.2568 ms -> 0.25 ms)."""
     e = math.floor(math.log10(x)) - 1
@@ -156,12 +173,9 @@ def time_step_rule(sc, speed: float | None = None, exact: bool = False) -> TimeS
     fc = acceleration_cutoff(f)
     n_fc = SAMPLES_PER_CUTOFF_PERIOD_EXACT if exact else SAMPLES_PER_CUTOFF_PERIOD
     cands = [("cut-off", fc, n_fc)]
-    train = sc.build_train()
-    x = np.unique(np.concatenate([tv.contact_x0 for tv in train.vehicles]))
-    gaps = [float(np.diff(x).min())] if x.size > 1 else []
+    gaps, contact = _train_terms(sc)
     if gaps and min(gaps) > 0:
         cands.append(("axle passing", v / min(gaps), SAMPLES_PER_AXLE_PERIOD))
-    contact = contact_frequencies(sc, train)
     if contact:
         cands.append(("contact", max(fk for _, fk in contact), SAMPLES_PER_CONTACT_PERIOD))
     name, f_g, n = max(cands, key=lambda c: c[1] * c[2])  # the smallest step
