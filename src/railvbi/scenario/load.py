@@ -215,10 +215,7 @@ def validate(
             raise ScenarioError(
                 file, f"{prefix}.kind", f"must be one of {', '.join(VEHICLE)} (got {shown(kind)})"
             )
-        spec = {**VEHICLE_COMMON, **VEHICLE[kind]}
-        checked = validate_table(v, spec, prefix, file)
-        if kind == "car2d":
-            checked = resolve_car2d(checked, prefix, file)
+        checked = _checked_vehicle(v, kind, prefix, file)
         if kind == "car3d":
             checked = resolve_preset(checked, Car3dParams, CAR3D_PRESETS, prefix, file)
             if bridge["kind"] not in BRIDGE_KINDS_3D:
@@ -301,6 +298,30 @@ def validate(
         run["dt"] = run["dt_rule"]["dt"]
     _check_buildable(sc)
     return sc
+
+
+_VEHICLES: dict[tuple, dict] = {}  # (kind, entry's items) -> the entry checked (this process)
+
+
+def _checked_vehicle(v: dict, kind: str, prefix: str, file: str) -> dict:
+    """A ``[[vehicles]]`` entry checked against its kind's keys (car2d: its preset resolved); an
+    entry of scalars checked once per process (a sweep validates the same train's vehicles at
+    every speed): a copy of the first result. ``prefix`` and ``file`` name the key of an error,
+    which is raised each time (nothing is kept of an entry that fails)."""
+    try:
+        key: tuple | None = (kind, tuple(sorted(v.items())))
+        hash(key)
+    except TypeError:  # (a list or table among the values: checked each time)
+        key = None
+    if key is not None and key in _VEHICLES:
+        return dict(_VEHICLES[key])
+    spec = {**VEHICLE_COMMON, **VEHICLE[kind]}
+    checked = validate_table(v, spec, prefix, file)
+    if kind == "car2d":
+        checked = resolve_car2d(checked, prefix, file)
+    if key is not None and all(not isinstance(x, list | dict) for x in checked.values()):
+        _VEHICLES[key] = dict(checked)
+    return checked
 
 
 def _check_external(v: dict, prefix: str, file: str) -> None:
