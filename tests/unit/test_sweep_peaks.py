@@ -87,3 +87,40 @@ def test_fast_moving_force_analysis_does_not_import_scipy_signal():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_piecewise_max_abs_equals_the_full_evaluation(seed):
+    """Random piecewise cubics (pieces of random lengths, columns of random scales, a long tail
+    of zero coefficients) sampled at ascending travels that start before the first piece: the
+    pruned maximum per column equals the maximum of every travel's value, bit for bit."""
+    from railvbi.fast.moving_forces import piecewise_max_abs, piecewise_values
+
+    rng = np.random.default_rng(seed)
+    n_p, n = 300, 17
+    breaks = np.cumsum(rng.uniform(0.01, 0.5, n_p)) - 2.0
+    coef = rng.standard_normal((4, n_p, n)) * rng.uniform(0.1, 10.0, n) * 1e-3
+    coef[:, -20:] = 0.0
+    y = np.arange(-3.0, breaks[-1] + 1.0, 0.01)
+    full = np.abs(piecewise_values(breaks, coef, y)).max(axis=0)
+    assert np.array_equal(piecewise_max_abs(breaks, coef, y), full)
+
+
+def test_static_companion_equals_its_full_evaluation():
+    """The static companion of HSLM-A1 on the 20 m beam (every deck point, positions 0.01 m
+    apart) by the pruned maximum equals the maximum over every position."""
+    import importlib
+
+    from railvbi.sweeps.envelopes import static_envelope
+
+    mf = importlib.import_module("railvbi.fast.moving_forces")  # (not the function of that name)
+    sc = load_scenario(SCENARIO, ["train.preset=HSLM-A1"]).with_deck()
+    pruned = static_envelope(sc)
+    full = mf.piecewise_max_abs
+    try:
+        mf.piecewise_max_abs = lambda b, c, y: np.abs(mf.piecewise_values(b, c, y)).max(axis=0)
+        everywhere = static_envelope(sc)
+    finally:
+        mf.piecewise_max_abs = full
+    assert pruned == everywhere
+    assert max(pruned) > 0.0

@@ -133,15 +133,12 @@ def static_envelope(sc: Scenario) -> list[float]:
     first = min(int(max(0.0, -x0.max()) // STATIC_STEP), n_shift)
     shifts = np.arange(first, n_shift) * STATIC_STEP
     if hasattr(model, "x_nodes") and x0.size:  # a 2D FE beam: the influence lines are cubic
-        from railvbi.fast.moving_forces import BeamShapes, piecewise_loads, piecewise_values
+        from railvbi.fast.moving_forces import BeamShapes, piecewise_loads, piecewise_max_abs
 
-        # per element: the train's u_X(s) = sum_a P_a eta_X(x0_a + s) as piecewise cubics in s
+        # per element: the train's u_X(s) = sum_a P_a eta_X(x0_a + s) as piecewise cubics in s,
+        # their maximum over the shifts evaluated only where it can be reached
         breaks, coef = piecewise_loads(BeamShapes(model, Z), x0, P)
-        out = np.zeros(mon_x.size)
-        for s0 in range(0, shifts.size, 1 << 16):
-            uX = piecewise_values(breaks, coef, shifts[s0 : s0 + (1 << 16)])
-            out = np.maximum(out, np.abs(uX).max(axis=0, initial=0.0))
-        return [float(v) for v in out]
+        return [float(v) for v in piecewise_max_abs(breaks, coef, shifts)]
     # per block of shifts: the nodal loads of each shift G (shifts, n_dof) summed from the Hermite
     # rows of the axles on the bridge, then u_X = G Z (only the loads on the bridge are formed)
     out = np.zeros(mon_x.size)
