@@ -267,6 +267,9 @@ def run_sweep(
     cpus = os.cpu_count() or 1
     if dask is None and isinstance(jobs, int) and 1 < jobs <= MAX_JOBS_PER_CPU * cpus:
         pool = _start_workers(engine, jobs)
+        if report:  # the workers' first task, while this process runs the checks
+            for _ in range(jobs - 1):
+                pool.apply_async(_warm_report)
     try:
         return _run_sweep(
             scenario_path,
@@ -685,8 +688,9 @@ MAX_CHUNK = 16  # fast-engine analyses handed to a worker at a time (a step-engi
 
 
 def _warm_report() -> None:
-    """A worker's last task of the analyses: import and warm up the report's drawing (the
-    workers then draw the report's plots: :func:`railvbi.sweeps.report.write_report`)."""
+    """Import and warm up the report's drawing (a sweep's workers as their first task, this
+    process before its first analyses: they then draw the report's plots,
+    :func:`railvbi.sweeps.report.write_report`)."""
     from railvbi.sweeps.report import warm_up
 
     warm_up()
@@ -701,10 +705,10 @@ def _run_pool(
     chunk to a worker as it finishes one, and this process takes the next chunk itself between
     looking for results, so that the workers' start-up is not waited for and no process idles
     (measured: two workers and a waiting parent were slower than one process on 2 cores).
-    ``warm_report``: behind the last chunks, each worker imports the report's drawing (the
-    workers of the caller's ``pool`` then draw the report's plots), and this process does it
-    before its first share of analyses (the workers take more chunks meanwhile: about half a
-    second less at the end of a fast sweep)."""
+    ``warm_report``: this process imports the report's drawing before its first share of
+    analyses (the workers take more chunks meanwhile: about half a second less at the end of a
+    fast sweep); the workers of the caller's ``pool``, which draw the report's other plots, did
+    it as their first task (:func:`run_sweep`)."""
     import collections
 
     jobs = min(jobs, len(todo))  # (no more processes at work than analyses)
@@ -720,10 +724,6 @@ def _run_pool(
         while queue or pending:
             while queue and len(pending) < 2 * (jobs - 1):  # one queued behind each running
                 pending.append(pool.apply_async(_pool_chunk, (ctx, queue.popleft())))
-            if not queue and warm_report and not own:  # (behind the last chunks, once)
-                for _ in range(jobs - 1):
-                    pool.apply_async(_warm_report)
-                warm_report = False
             done = [p for p in pending if p.ready()]
             for p in done:
                 pending.remove(p)
