@@ -399,6 +399,11 @@ def _run_sweep(
         check_resolution(firsts[trains[0]], speeds, cutoff)
         # the first train's (the others where their analyses run: envelopes.static_of)
         static = {trains[0]: static_envelope(firsts[trains[0]].with_deck())}
+        y71 = None  # EN 1991-2 6.4.6.5(3): LM71's static deflection (2D beams), for after the analyses
+        if not base.is_3d:
+            from railvbi.analysis.en1991_check import lm71_static
+
+            y71 = lm71_static(base)["deflection"]
     track_form = base.bridge.get("track_form", "ballasted")
     limit = en1991.DECK_ACCELERATION_LIMITS[track_form]
     spec = definition(base, overrides, trains, model, speeds, engine)
@@ -482,12 +487,11 @@ def _run_sweep(
     from railvbi.standards.criteria import to_json
 
     criteria = sweep_criteria(rows, limit, track_form)
-    if not base.is_3d:  # EN 1991-2 6.4.6.5(3): against Phi_2 x LM71 (2D beams)
-        from railvbi.analysis.en1991_check import enhancement_criterion, lm71_static
+    if y71 is not None:  # EN 1991-2 6.4.6.5(3): against Phi_2 x LM71 (2D beams)
+        from railvbi.analysis.en1991_check import enhancement_criterion
         from railvbi.standards import lm71
 
         L = float(max(base.bridge["spans"]))
-        y71 = lm71_static(base)["deflection"]
         enh = enhancement_criterion(rows, y71, L, freqs[0], lm71.phi2(L))
         if enh is not None:
             criteria.append(enh)
