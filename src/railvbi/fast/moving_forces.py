@@ -86,6 +86,17 @@ class ModalBasis:
             self._cache[key] = _foh_filters(self.omega, self.zeta, float(dt))
         return self._cache[key]
 
+    def sections(self, dt: float) -> np.ndarray:
+        """:meth:`filters` as second-order sections for the compiled section loop: (2 n_modes,
+        1, 6), b0 b1 b2 a0 a1 a2 of q for each mode, then of q'' (once per step size;
+        writeable: the loop takes no read-only buffer, and does not write them)."""
+        key = ("sections", float(dt))
+        if key not in self._cache:
+            b_q, b_a, a = self.filters(dt)
+            sos = np.concatenate([np.hstack([b_q, a]), np.hstack([b_a, a])])
+            self._cache[key] = np.ascontiguousarray(sos[:, None, :])
+        return self._cache[key]
+
     def diagonal(self, dt: float) -> DiagonalSteps:
         """The modes' exact steps in eigenvector coordinates at step ``dt`` [s]
         (:class:`DiagonalSteps`; computed once per step size)."""
@@ -316,6 +327,36 @@ def piecewise_values(breaks: np.ndarray, coef: np.ndarray, y: np.ndarray) -> np.
     return out
 
 
+PRUNE_COARSE = 16  # every this many travels give the lower bound of piecewise_max_abs
+
+
+def piecewise_max_abs(breaks: np.ndarray, coef: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """max over the travels ``y`` (ascending) of |:func:`piecewise_values`| per column (n,), with
+    the cubics evaluated in full only where they can reach it: every PRUNE_COARSE-th travel gives
+    each column a lower bound (values taken at travels of ``y``), each piece an upper bound
+    |c0| + |c1| h + |c2| h^2 + |c3| h^3 over its length h, and only the travels in pieces whose
+    bound reaches some column's lower bound are evaluated (2% of them for a train's static
+    companion on the 20 m beam). The same values as the full evaluation's maximum: the travels
+    left out cannot exceed the lower bound."""
+    n = coef.shape[2]
+    if y.size == 0 or breaks.size == 0:
+        return np.zeros(n)
+    lb = np.abs(piecewise_values(breaks, coef, y[::PRUNE_COARSE])).max(axis=0, initial=0.0)
+    h = np.empty(breaks.size)
+    h[:-1] = np.diff(breaks)
+    h[-1] = max(0.0, float(y[-1] - breaks[-1]))
+    h = h[:, None]
+    ub = np.abs(coef[0]) + h * (np.abs(coef[1]) + h * (np.abs(coef[2]) + h * np.abs(coef[3])))
+    need = (ub * (1.0 + 1e-9) >= lb).any(axis=1)
+    i = np.searchsorted(breaks, y, side="right") - 1
+    ys = y[(i >= 0) & need[np.maximum(i, 0)]]
+    out = lb
+    for s0 in range(0, ys.size, 1 << 16):  # (bounded memory)
+        vals = np.abs(piecewise_values(breaks, coef, ys[s0 : s0 + (1 << 16)]))
+        out = np.maximum(out, vals.max(axis=0, initial=0.0))
+    return out
+
+
 def _piecewise_forces(basis: ModalBasis, x0, P, speed: float, dt: float, n_steps: int):
     """:func:`modal_forces` from the train's piecewise cubics (:func:`train_polynomials`): each
     step's travel y = speed (n dt) evaluated in its piece (a few operations per step and mode,
@@ -424,11 +465,22 @@ def modal_response(basis: ModalBasis, F: np.ndarray, dt: float, weights: np.ndar
     n_modes), from rest (F[0] must be 0): (q, q'') of shape (n_steps + 1, n_modes), or, with
     ``weights`` (n_modes, n_out), the superposed outputs (q @ weights, q'' @ weights).
 
-    The modes with a complex pole pair (all underdamped ones) are stepped together in eigenvector
-    coordinates (:class:`DiagonalSteps`, :func:`railvbi.numerics.recursion.linear_recursion`);
-    any other mode (overdamped, critically damped, rigid) through ``scipy.signal.lfilter``."""
+    Each mode's q and q'' are its force through two second-order sections (:func:`_foh_filters`:
+    the exact step's transfer functions) run by scipy's compiled section loop
+    (:func:`railvbi.standards.en1991.compiled_sosfilt`, loaded without scipy.signal; about 4x
+    faster than the recursions below, the same numbers to ~1e-12 of the largest value). Without
+    that loop, the modes with a complex pole pair (all underdamped ones) are stepped together in
+    eigenvector coordinates (:class:`DiagonalSteps`,
+    :func:`railvbi.numerics.recursion.linear_recursion`), any other mode (overdamped,
+    critically damped, rigid) through ``scipy.signal.lfilter``."""
     if np.any(F[0] != 0.0):
         raise FastEngineError("train: a load is on the bridge at t = 0 (the bridge starts at rest)")
+    from railvbi.standards.en1991 import compiled_sosfilt
+
+    loop = compiled_sosfilt()
+    if loop is not None and F.shape[0] > 1:
+        q, qa = _biquad_response(loop, basis.sections(dt), F)
+        return (q, qa) if weights is None else (q @ weights, qa @ weights)
     d = basis.diagonal(dt)
     q = np.zeros_like(F)
     qa = np.zeros_like(F)
@@ -452,6 +504,19 @@ def modal_response(basis: ModalBasis, F: np.ndarray, dt: float, weights: np.ndar
     if weights is None:
         return q, qa
     return q @ weights, qa @ weights
+
+
+def _biquad_response(loop, sections: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(q, q'') (n + 1, modes) of :func:`modal_response` by the compiled section loop ``loop``:
+    ``sections`` (2 modes, 1, 6) the sections of q (the first ``modes``) and of q'' (the
+    others), each row of the forces filtered in place from rest."""
+    m = F.shape[1]
+    X = np.empty((2 * m, F.shape[0]))
+    X[:m] = F.T
+    X[m:] = F.T
+    for row in range(2 * m):
+        loop(sections[row], X[row : row + 1], np.zeros((1, 1, 2)))
+    return np.ascontiguousarray(X[:m].T), np.ascontiguousarray(X[m:].T)
 
 
 def max_abs_product(Q: np.ndarray, W: np.ndarray, lower: float = 0.0) -> tuple[float, int]:

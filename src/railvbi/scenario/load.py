@@ -134,8 +134,13 @@ def read_raw(path, overrides=()) -> dict:
     return apply_overrides(raw, overrides, file)
 
 
-def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
-    """Validate a scenario given as a dict (the parsed TOML); raises :class:`ScenarioError`."""
+def validate(
+    raw: dict, file: str = "<scenario>", base_dir: Path | None = None, *, exact_step: bool = False
+) -> Scenario:
+    """Validate a scenario given as a dict (the parsed TOML); raises :class:`ScenarioError`.
+    ``exact_step``: ``run.dt`` left out is chosen for the exact modal engine of moving forces
+    (:func:`railvbi.scenario.timestep.time_step_rule` with ``exact``; a sweep's fast engine)
+    when every vehicle is a moving force."""
     base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
     for key in raw:
         if key not in TOP:
@@ -210,10 +215,7 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
             raise ScenarioError(
                 file, f"{prefix}.kind", f"must be one of {', '.join(VEHICLE)} (got {shown(kind)})"
             )
-        spec = {**VEHICLE_COMMON, **VEHICLE[kind]}
-        checked = validate_table(v, spec, prefix, file)
-        if kind == "car2d":
-            checked = resolve_car2d(checked, prefix, file)
+        checked = _checked_vehicle(v, kind, prefix, file)
         if kind == "car3d":
             checked = resolve_preset(checked, Car3dParams, CAR3D_PRESETS, prefix, file)
             if bridge["kind"] not in BRIDGE_KINDS_3D:
@@ -291,10 +293,35 @@ def validate(raw: dict, file: str = "<scenario>", base_dir: Path | None = None) 
     sc = Scenario(file, raw, run, bridge, tuple(vehicles), irr, tuple(mons), base_dir, (), contact)
     run["dt_rule"] = None
     if run["dt"] is None:  # chosen by the rule (scenario/timestep.py), stated in summary.json
-        run["dt_rule"] = _chosen_dt(sc)
+        exact = exact_step and all(v["kind"] == "moving_force" for v in sc.vehicles)
+        run["dt_rule"] = _chosen_dt(sc, exact)
         run["dt"] = run["dt_rule"]["dt"]
     _check_buildable(sc)
     return sc
+
+
+_VEHICLES: dict[tuple, dict] = {}  # (kind, entry's items) -> the entry checked (this process)
+
+
+def _checked_vehicle(v: dict, kind: str, prefix: str, file: str) -> dict:
+    """A ``[[vehicles]]`` entry checked against its kind's keys (car2d: its preset resolved); an
+    entry of scalars checked once per process (a sweep validates the same train's vehicles at
+    every speed): a copy of the first result. ``prefix`` and ``file`` name the key of an error,
+    which is raised each time (nothing is kept of an entry that fails)."""
+    try:
+        key: tuple | None = (kind, tuple(sorted(v.items())))
+        hash(key)
+    except TypeError:  # (a list or table among the values: checked each time)
+        key = None
+    if key is not None and key in _VEHICLES:
+        return dict(_VEHICLES[key])
+    spec = {**VEHICLE_COMMON, **VEHICLE[kind]}
+    checked = validate_table(v, spec, prefix, file)
+    if kind == "car2d":
+        checked = resolve_car2d(checked, prefix, file)
+    if key is not None and all(not isinstance(x, list | dict) for x in checked.values()):
+        _VEHICLES[key] = dict(checked)
+    return checked
 
 
 def _check_external(v: dict, prefix: str, file: str) -> None:
@@ -320,13 +347,13 @@ def _check_external(v: dict, prefix: str, file: str) -> None:
         raise ScenarioError(file, f"{prefix}.dof_names", f"{len(names)} names for n_dof = {v['n_dof']}")
 
 
-def _chosen_dt(sc: Scenario) -> dict:
+def _chosen_dt(sc: Scenario, exact: bool = False) -> dict:
     """The time step rule of ``sc`` (``run.dt`` left out) as summary.json states it."""
     from railvbi.scenario.timestep import time_step_rule
 
     try:
         with np.errstate(all="raise"):
-            rule = time_step_rule(sc)
+            rule = time_step_rule(sc, exact=exact)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         raise ScenarioError(
             sc.path,

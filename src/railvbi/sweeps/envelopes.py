@@ -31,7 +31,7 @@ def envelope(ctx: Context, analysis: Analysis, sc: Scenario, r: Response | Modal
         "speed_m_s": sc.run["speed"],
         "steps": int(r.t.size - 1),
     }
-    static = ctx.static[analysis.train]
+    static = static_of(ctx, analysis.train, sc)
     for k, i in enumerate(columns):
         label = sc.monitors[i].label
         u_max = float(pk.u[k])
@@ -73,6 +73,27 @@ def bridge_frequencies(sc: Scenario, n: int = 3) -> tuple[float, ...]:
 
 STATIC_STEP = 0.01  # train position step of the static companion [m]
 
+_STATIC: dict[tuple, list[float]] = {}  # (scenario, train, model) -> static companion, per process
+
+
+def static_of(ctx: Context, train: str, sc: Scenario) -> list[float]:
+    """The static companion of ``train`` (:func:`static_envelope` at every monitor and deck point
+    of the analysis scenario ``sc``): from the context when the sweep computed it before the
+    analyses (the first train: the check of the bridge's numerics), else computed once per
+    process where the train's analyses run (it depends on the train, the bridge and the deck
+    points, not on the speed or the step; same numbers in any process)."""
+    got = ctx.static.get(train)
+    if got is not None:
+        return got
+    import json
+
+    raw = {k: v for k, v in ctx.raw.items() if k != "run"}  # (the speed and the step do not matter)
+    key = (ctx.file, json.dumps(raw, sort_keys=True, default=str), train, ctx.model)
+    got = _STATIC.get(key)
+    if got is None:
+        got = _STATIC[key] = static_envelope(sc)
+    return got
+
 
 def static_envelope(sc: Scenario) -> list[float]:
     """Static companion: max over train positions of |static deck displacement| at each monitor
@@ -112,15 +133,12 @@ def static_envelope(sc: Scenario) -> list[float]:
     first = min(int(max(0.0, -x0.max()) // STATIC_STEP), n_shift)
     shifts = np.arange(first, n_shift) * STATIC_STEP
     if hasattr(model, "x_nodes") and x0.size:  # a 2D FE beam: the influence lines are cubic
-        from railvbi.fast.moving_forces import BeamShapes, piecewise_loads, piecewise_values
+        from railvbi.fast.moving_forces import BeamShapes, piecewise_loads, piecewise_max_abs
 
-        # per element: the train's u_X(s) = sum_a P_a eta_X(x0_a + s) as piecewise cubics in s
+        # per element: the train's u_X(s) = sum_a P_a eta_X(x0_a + s) as piecewise cubics in s,
+        # their maximum over the shifts evaluated only where it can be reached
         breaks, coef = piecewise_loads(BeamShapes(model, Z), x0, P)
-        out = np.zeros(mon_x.size)
-        for s0 in range(0, shifts.size, 1 << 16):
-            uX = piecewise_values(breaks, coef, shifts[s0 : s0 + (1 << 16)])
-            out = np.maximum(out, np.abs(uX).max(axis=0, initial=0.0))
-        return [float(v) for v in out]
+        return [float(v) for v in piecewise_max_abs(breaks, coef, shifts)]
     # per block of shifts: the nodal loads of each shift G (shifts, n_dof) summed from the Hermite
     # rows of the axles on the bridge, then u_X = G Z (only the loads on the bridge are formed)
     out = np.zeros(mon_x.size)

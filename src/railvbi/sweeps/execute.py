@@ -174,6 +174,12 @@ def check_resolution(sc: Scenario, speeds, cutoff: float) -> None:
         )
 
 
+def exact_engine(sc: Scenario, engine: str) -> bool:
+    """Whether ``engine`` integrates ``sc`` exactly (the fast engine on moving forces: its time
+    step rule is :func:`railvbi.scenario.timestep.time_step_rule` with ``exact``)."""
+    return engine == "fast" and all(v["kind"] == "moving_force" for v in sc.vehicles)
+
+
 def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> None:
     """The checks of a run (:func:`railvbi.analysis.checks.preflight`) on each train's slowest and
     fastest analysis; each warning once. The fast engine is checked for plausibility only (the
@@ -215,7 +221,7 @@ def _preflight(ctx0, trains, speeds, engine: str, *, force, strict, warn) -> Non
                         f"{sc.path}: analysis {t} at {v:g} km/h refused: {what}"
                         + (" (--force runs it anyway)" if math.isfinite(steps) else "")
                     )
-                findings = plausibility(sc)
+                findings = plausibility(sc, exact_step=exact_engine(sc, engine))
                 if strict and findings:
                     raise Implausible(f"{sc.path}: {findings[0]} [--strict]")
                 for f in findings:
@@ -261,6 +267,9 @@ def run_sweep(
     cpus = os.cpu_count() or 1
     if dask is None and isinstance(jobs, int) and 1 < jobs <= MAX_JOBS_PER_CPU * cpus:
         pool = _start_workers(engine, jobs)
+        if report:  # the workers' first task, while this process runs the checks
+            for _ in range(jobs - 1):
+                pool.apply_async(_warm_report)
     try:
         return _run_sweep(
             scenario_path,
@@ -371,7 +380,7 @@ def _run_sweep(
         base_raw["train"] = {**base_raw["train"], "preset": trains[0]}
     base = validate(base_raw, str(path), path.parent)
     base = Scenario(base.path, raw, *_fields_after_raw(base))
-    ctx0 = Context(base.raw, base.path, str(base.base_dir), model, (), 0.0, 0.0, {})
+    ctx0 = Context(base.raw, base.path, str(base.base_dir), model, (), 0.0, 0.0, {}, engine)
     # every train must build on this scenario (model offered, HSLM-B span): fail before running
     firsts = {t: analysis_scenario(ctx0, Analysis(0, t, speeds[0])) for t in trains}
     kept: list[str] = []  # every warning of the sweep goes to envelopes.json and the report
@@ -387,8 +396,14 @@ def _run_sweep(
     with numerics(modes_error(base)):  # the bridge's modes and the static companion: before any analysis
         freqs = bridge_frequencies(base, 3)
         cutoff = en1991.acceleration_cutoff(freqs)
-        check_resolution(base, speeds, cutoff)
-        static = {t: static_envelope(sc.with_deck()) for t, sc in firsts.items()}
+        check_resolution(firsts[trains[0]], speeds, cutoff)
+        # the first train's (the others where their analyses run: envelopes.static_of)
+        static = {trains[0]: static_envelope(firsts[trains[0]].with_deck())}
+        y71 = None  # EN 1991-2 6.4.6.5(3): LM71's static deflection (2D beams), for after the analyses
+        if not base.is_3d:
+            from railvbi.analysis.en1991_check import lm71_static
+
+            y71 = lm71_static(base)["deflection"]
     track_form = base.bridge.get("track_form", "ballasted")
     limit = en1991.DECK_ACCELERATION_LIMITS[track_form]
     spec = definition(base, overrides, trains, model, speeds, engine)
@@ -472,12 +487,11 @@ def _run_sweep(
     from railvbi.standards.criteria import to_json
 
     criteria = sweep_criteria(rows, limit, track_form)
-    if not base.is_3d:  # EN 1991-2 6.4.6.5(3): against Phi_2 x LM71 (2D beams)
-        from railvbi.analysis.en1991_check import enhancement_criterion, lm71_static
+    if y71 is not None:  # EN 1991-2 6.4.6.5(3): against Phi_2 x LM71 (2D beams)
+        from railvbi.analysis.en1991_check import enhancement_criterion
         from railvbi.standards import lm71
 
         L = float(max(base.bridge["spans"]))
-        y71 = lm71_static(base)["deflection"]
         enh = enhancement_criterion(rows, y71, L, freqs[0], lm71.phi2(L))
         if enh is not None:
             criteria.append(enh)
@@ -489,8 +503,8 @@ def _run_sweep(
         "criteria": to_json(criteria),
         "verdict": overall(criteria),
         "inputs": _inputs(base),
-        "dt": base.run["dt"],
-        "dt_rule": dt_statement(base),
+        "dt": firsts[trains[0]].run["dt"],  # (the rule's, for the engine and model)
+        "dt_rule": dt_statement(firsts[trains[0]], exact=exact_engine(firsts[trains[0]], engine)),
         "deck_envelope": (
             f"every monitor and {len(base.deck_points)} deck points (Scenario.deck_points: at "
             "least 40 intervals per span, at most 0.5 m apart)"
@@ -678,8 +692,9 @@ MAX_CHUNK = 16  # fast-engine analyses handed to a worker at a time (a step-engi
 
 
 def _warm_report() -> None:
-    """A worker's last task of the analyses: import and warm up the report's drawing (the
-    workers then draw the report's plots: :func:`railvbi.sweeps.report.write_report`)."""
+    """Import and warm up the report's drawing (a sweep's workers as their first task, this
+    process before its first analyses: they then draw the report's plots,
+    :func:`railvbi.sweeps.report.write_report`)."""
     from railvbi.sweeps.report import warm_up
 
     warm_up()
@@ -694,8 +709,10 @@ def _run_pool(
     chunk to a worker as it finishes one, and this process takes the next chunk itself between
     looking for results, so that the workers' start-up is not waited for and no process idles
     (measured: two workers and a waiting parent were slower than one process on 2 cores).
-    ``warm_report``: behind the last chunks, each worker imports the report's drawing (the
-    workers of the caller's ``pool`` then draw the report's plots)."""
+    ``warm_report``: this process imports the report's drawing before its first share of
+    analyses (the workers take more chunks meanwhile: about half a second less at the end of a
+    fast sweep); the workers of the caller's ``pool``, which draw the report's other plots, did
+    it as their first task (:func:`run_sweep`)."""
     import collections
 
     jobs = min(jobs, len(todo))  # (no more processes at work than analyses)
@@ -703,6 +720,7 @@ def _run_pool(
     if own:
         pool = _start_workers(ctx.engine, jobs)
     size = 1 if ctx.engine != "fast" else max(1, min(MAX_CHUNK, len(todo) // (8 * jobs)))
+    warm_parent = warm_report and not own  # this process draws the report's first plot
     queue = collections.deque(todo[i : i + size] for i in range(0, len(todo), size))
     try:
         pending: list = []
@@ -710,10 +728,6 @@ def _run_pool(
         while queue or pending:
             while queue and len(pending) < 2 * (jobs - 1):  # one queued behind each running
                 pending.append(pool.apply_async(_pool_chunk, (ctx, queue.popleft())))
-            if not queue and warm_report and not own:  # (behind the last chunks, once)
-                for _ in range(jobs - 1):
-                    pool.apply_async(_warm_report)
-                warm_report = False
             done = [p for p in pending if p.ready()]
             for p in done:
                 pending.remove(p)
@@ -721,6 +735,10 @@ def _run_pool(
                     record(rec)
                 last = time.monotonic()
             if done:
+                continue
+            if queue and warm_parent:  # (the report's drawing imported while workers compute)
+                _warm_report()
+                warm_parent = False
                 continue
             if queue:  # this process's share
                 for a in queue.pop():  # (from the end: the workers take from the front)
