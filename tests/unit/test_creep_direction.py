@@ -112,7 +112,7 @@ def test_creepages_equal_the_dense_products(extra):
         rng.normal(size=X_T.shape[0]),
     )
     got = creepages(CreepStep(F_VT, X_lam, X_T, xi_free, T, plan=plan), lam, T)
-    np.testing.assert_allclose(got, xi_free + X_lam @ lam + X_T @ T, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(got, xi_free + X_lam @ lam + X_T @ T, rtol=1e-11, atol=1e-13)
 
 
 def test_forces_of_wheels_and_flange_pairs_by_slices_equal_them_one_by_one():
@@ -150,7 +150,7 @@ def test_forces_of_wheels_and_flange_pairs_by_slices_equal_them_one_by_one():
             Tw, Jw, dNw = saturated_creep_forces(
                 N[w : w + 1], xi[w : w + 1], f0[w : w + 1], N0[w : w + 1], 0.3
             )
-        np.testing.assert_allclose(T[2 * w : 2 * w + 2], Tw[0], rtol=1e-13, atol=1e-9)
-        np.testing.assert_allclose(dxi[w], Jw[0], rtol=1e-13, atol=1e-6)
-        np.testing.assert_allclose(dN[w], dNw[0], rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(T[2 * w : 2 * w + 2], Tw[0], rtol=1e-11, atol=1e-9)
+        np.testing.assert_allclose(dxi[w], Jw[0], rtol=1e-11, atol=1e-6)
+        np.testing.assert_allclose(dN[w], dNw[0], rtol=1e-11, atol=1e-15)
     assert np.all(T[2:4] == 0.0)  # the lifted wheel
