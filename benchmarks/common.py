@@ -166,8 +166,10 @@ def floor_run(sc) -> dict:
     n = sc.n_steps(train)
     # the run's monitors (run_scenario adds the deck points for the EN verdict): the floor does
     # not read them, the history recording timed below does
-    run_sc = sc.with_deck() if not any(is_deck_label(m.label) for m in sc.monitors) else sc
-    sim = build_simulation(run_sc, train, n)
+    added = not any(is_deck_label(m.label) for m in sc.monitors)
+    run_sc = sc.with_deck() if added else sc
+    groups = (len(sc.monitors), len(run_sc.monitors) - len(sc.monitors)) if added else None
+    sim = build_simulation(run_sc, train, n, monitor_groups=groups)  # as run_scenario builds it
     sim.initialize()
     b = sim.bridge
     ib = b.integrator

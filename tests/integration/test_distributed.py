@@ -614,13 +614,17 @@ def test_bad_service_options_exit_2(tmp_path):
         assert p.returncode == 2 and "error" in p.stderr, p.stderr
 
 
-def test_arch_example_zenoh_equals_inproc(tmp_path):
+@pytest.mark.parametrize("modes", [0, 60], ids=["full", "modal"])
+def test_arch_example_zenoh_equals_inproc(tmp_path, modes):
     """The arch scenario (eight car3d coaches, 3D FE tied arch, three irregularities) over Zenoh
     (ten processes) writes the same histories.csv, byte for byte, as in process, and
     ``railvbi replay --verify`` passes on its run.mcap. 0.2 s: past step 121, where the first
-    wheel enters the deck and where runs used to diverge (a random ARPACK start vector)."""
+    wheel enters the deck and where runs used to diverge (a random ARPACK start vector). Full FE
+    and reduced to 60 modes (the monitors dense products: in process with the deck points as a
+    group of their own, over Zenoh the bridge's per-step product of the monitors alone)."""
     arch = str(ROOT / "scenarios" / "arch-bridge-8-cars.toml")
-    folders = run_both_transports(tmp_path, arch, "--set", "run.duration=0.2")
+    over = ["--set", "run.duration=0.2", "--set", f"bridge.modal_modes={modes}"]
+    folders = run_both_transports(tmp_path, arch, *over)
     outs = {tr: (out / "histories.csv").read_bytes() for tr, out in folders.items()}
     assert outs["zenoh"] == outs["inproc"]
     proc = subprocess.run(

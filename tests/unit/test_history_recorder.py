@@ -88,6 +88,8 @@ BRIDGES = {
     # modal rows dense over the modes, one monitor and several
     "modal-one-monitor": (frame(9, [6.0]), False),
     "modal": (frame(9, [3.0, 6.0, 9.0]), False),
+    # modal with the whole-deck points (as run_scenario adds them): many dense rows
+    "modal-deck": (frame(9, [3.0, 6.0, 9.0]), True),
 }
 
 
@@ -95,8 +97,8 @@ BRIDGES = {
 def test_history_recorder_monitor_blocks_equal_bridge_monitors_bitwise(name):
     """The monitors of a block of steps (HistoryRecorder.flush) equal BridgeSolver.monitors step by
     step, byte for byte, on beams with the whole-deck points and on 3D frames, full FE and modal
-    (rows of 4, 12 and n_modes values, vertical and lateral); each case takes the block's sparse
-    product, not the step-by-step fallback."""
+    (rows of 4, 12 and n_modes values, vertical and lateral); each case takes the block's product
+    (sparse; dense for the modal rows), not the step-by-step fallback."""
     raw, deck = BRIDGES[name]
     sc = validate(raw)
     sc = sc.with_deck() if deck else sc
@@ -106,7 +108,12 @@ def test_history_recorder_monitor_blocks_equal_bridge_monitors_bitwise(name):
     sim.initialize()
     data = np.full((n + 1, len(history_columns(train, sc.monitors, sc.monitor_components))), np.nan)
     rec = HistoryRecorder(sim, data)
-    assert rec.monitor_block.matrix is not None
+    block = rec.monitor_block
+    assert block.blocked
+    if name.startswith("modal"):  # rows dense over the modes: one dense product per block
+        assert block.dense is not None and block.matrix is None
+    else:
+        assert block.matrix is not None and block.dense is None
     rows = []
     for step in range(n + 1):
         if step:
@@ -140,3 +147,120 @@ def test_bridge_monitors_are_the_monitor_rows_applied_to_the_state(name):
     assert np.abs(want_u).max() > 0.0
     np.testing.assert_allclose(got_u, want_u, rtol=1e-10, atol=1e-10 * np.abs(want_u).max())
     np.testing.assert_allclose(got_a, want_a, rtol=1e-10, atol=1e-10 * np.abs(want_a).max())
+
+
+def modal_sim(deck: bool = True):
+    """An initialized Simulation of the 9-mode frame of BRIDGES, with the deck points as
+    run_scenario adds them (their own monitor group)."""
+    own = validate(frame(9, [3.0, 6.0, 9.0]))
+    sc = own.with_deck() if deck else own
+    train = sc.build_train()
+    n = sc.n_steps(train)
+    groups = (len(own.monitors), len(sc.monitors) - len(own.monitors)) if deck else None
+    sim = build_simulation(sc, train, n, monitor_groups=groups)
+    sim.initialize()
+    return sc, train, n, sim
+
+
+def test_dense_monitor_probe_rejects_a_per_step_product_of_other_bits():
+    """The probe of the dense block products (dense_block_is_exact) accepts the bridge's own
+    per-step products and rejects ones that add the same products in another order (the modes
+    reversed: the same numbers to round-off, other bits)."""
+    from railvbi.analysis.history import dense_block_is_exact
+    from railvbi.bridge.solver import dense_monitors
+
+    _, _, _, sim = modal_sim()
+    b = sim.bridge
+    groups = b.monitor_dense
+    assert groups is not None and [D.shape[1] for D, _ in groups] == [
+        6,
+        2 * (len(sim.bridge.monitor_rows[0][0]) - 3),
+    ]
+    assert dense_block_is_exact(b, groups, 64)
+    w = b.monitor_matrix.shape[0]
+
+    class Reversed:
+        def monitors_of(self, s):
+            r = s.reshape(3, 9)[:, ::-1].ravel()
+            uz, az = np.empty(w), np.empty(w)
+            for D, pos in groups:
+                uz[pos], az[pos] = dense_monitors(np.ascontiguousarray(D[::-1]), r, 9)
+            return uz, az
+
+    s = np.random.default_rng(1).standard_normal(27)
+    np.testing.assert_allclose(
+        np.concatenate(Reversed().monitors_of(s)), np.concatenate(b.monitors_of(s))
+    )
+    assert not dense_block_is_exact(Reversed(), groups, 64)
+
+
+def test_modal_monitors_with_deck_points_equal_a_bridge_of_the_monitors_alone_bitwise():
+    """In process the deck points are monitors of their own group: the recorder's columns of the
+    scenario's monitors equal, byte for byte, the per-step monitors of a bridge built with those
+    monitors alone (a distributed bridge's BridgeData), on the same steps."""
+    from railvbi.bridge.solver import BridgeSolver
+
+    sc, train, n, sim = modal_sim()
+    own = validate(frame(9, [3.0, 6.0, 9.0]))
+    alone = BridgeSolver.for_train(
+        sim.bridge.model, sc.integrator_params, train, sc.run["speed"], [m.x for m in own.monitors]
+    )
+    assert alone.monitor_dense is not None and len(alone.monitor_dense) == 1
+    cols = history_columns(train, sc.monitors, sc.monitor_components)
+    data = np.full((n + 1, len(cols)), np.nan)
+    rec = HistoryRecorder(sim, data)
+    assert rec.monitor_block.dense is not None
+    want = []
+    for step in range(n + 1):
+        if step:
+            sim.step_llm(step)
+        rec.record(step)
+        alone.s = sim.bridge.s
+        want.append(np.concatenate(alone.monitors()))
+    rec.flush()
+    names = [f"bridge.{q}{c}@{m.label}" for q in "ua" for c in ("z", "y") for m in own.monitors]
+    got = data[:, [cols.index(c) for c in names]]
+    assert np.abs(got).max() > 0.0
+    assert np.array(want).tobytes() == np.ascontiguousarray(got).tobytes()
+
+
+def test_dense_monitor_fallback_asks_each_step(monkeypatch):
+    """Where the probe fails the recorder asks the bridge step by step: the rows are still
+    history_row's, byte for byte."""
+    import railvbi.analysis.history as history
+
+    monkeypatch.setattr(history, "dense_block_is_exact", lambda *a: False)
+    sc, train, n, sim = modal_sim()
+    data = np.full((n + 1, len(history_columns(train, sc.monitors, sc.monitor_components))), np.nan)
+    rec = HistoryRecorder(sim, data)
+    assert not rec.monitor_block.blocked
+    rows = []
+    for step in range(n + 1):
+        if step:
+            sim.step_llm(step)
+        rec.record(step)
+        rows.append(history_row(sim, step))
+    rec.flush()
+    assert np.abs(data[:, 1]).max() > 0.0
+    assert np.array(rows).tobytes() == data.tobytes()
+
+
+def test_dense_monitor_matrix_only_for_rows_dense_over_the_dofs():
+    """dense_monitor_matrix: the transposed rows where every row reads DOFs 0 .. n-1 in order,
+    None for sparse rows (another order, fewer DOFs) or no monitors; dense_monitor_groups: one
+    matrix per group of monitors, with its rows' positions (one block per component)."""
+    from railvbi.bridge.solver import dense_monitor_groups, dense_monitor_matrix
+
+    vals = np.arange(6.0).reshape(2, 3)
+    dense = np.tile(np.arange(3), (2, 1))
+    D = dense_monitor_matrix([(dense, vals), (dense, vals + 10)], 3)
+    assert D is not None and D.flags.c_contiguous
+    assert np.array_equal(D, np.concatenate([vals, vals + 10]).T)
+    assert dense_monitor_matrix([(dense[:, ::-1], vals)], 3) is None
+    assert dense_monitor_matrix([(dense[:, :2], vals[:, :2])], 3) is None
+    assert dense_monitor_matrix([], 3) is None
+    groups = dense_monitor_groups([(dense, vals), (dense, vals + 10)], 3, (1, 1))
+    assert groups is not None and [pos.tolist() for _, pos in groups] == [[0, 2], [1, 3]]
+    assert np.array_equal(groups[1][0], np.stack([vals[1], vals[1] + 10], axis=1))
+    with pytest.raises(ValueError):
+        dense_monitor_groups([(dense, vals)], 3, (1, 2))

@@ -7,6 +7,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from railvbi.bridge.solver import dense_block_monitors
 from railvbi.errors import RunError
 from railvbi.interface.coordinator import Simulation
 from railvbi.vehicle.train import Train
@@ -215,7 +216,13 @@ class MonitorBlock:
     matrix alike (``railvbi.bridge.solver.monitor_matrix``), so the numbers are the same. That is
     probed at construction on random values with zeros of both signs among them (any other order
     of the additions, or of a zero's sign, gives other bits); where it does not hold, and for a
-    bridge whose ``monitors`` is not ``BridgeSolver``'s, each step is asked on its own."""
+    bridge whose ``monitors`` is not ``BridgeSolver``'s, each step is asked on its own.
+
+    Modal models (``BridgeSolver.monitor_dense``: rows dense over the modes) keep u and a whole
+    and multiply the block with the dense matrix in one BLAS product
+    (``railvbi.bridge.solver.dense_block_monitors``), which ``BridgeSolver.monitors`` makes with
+    two rows per step: probed at construction for every block length 1 .. ``block``
+    (:func:`dense_block_is_exact`), else step by step."""
 
     def __init__(self, bridge, block: int, mon_u: np.ndarray, mon_a: np.ndarray):
         import scipy.sparse as sp
@@ -232,8 +239,18 @@ class MonitorBlock:
         self.n_u = 0
         self.gather = np.zeros(0, dtype=int)
         self.matrix = None
+        self.dense: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
         if self.own or not self.width:
             self.buf = np.empty((block, 2 * self.width))
+            return
+        dense = getattr(bridge, "monitor_dense", None)
+        if dense is not None:  # modal: rows dense over the modes, dense products per block
+            self.whole, self.n_u = True, n
+            if dense_block_is_exact(bridge, dense, block):
+                self.dense = [(D, mon_u[pos], mon_a[pos]) for D, pos in dense]
+                self.buf = np.empty((block, 2 * n))
+            else:  # pragma: no cover - BLAS adds in another order for other row counts
+                self.buf = np.empty((block, 2 * self.width))
             return
         M = bridge.monitor_matrix
         dofs = np.unique(M.indices)
@@ -252,9 +269,15 @@ class MonitorBlock:
         else:  # pragma: no cover - scipy's kernels add in another order: ask step by step
             self.buf = np.empty((block, 2 * self.width))
 
+    @property
+    def blocked(self) -> bool:
+        """Whether the monitors of a block are one product (sparse or dense), not asked step by
+        step."""
+        return self.matrix is not None or self.dense is not None
+
     def keep(self, i: int) -> None:
         """Keep the current state as step ``i`` of the block."""
-        if self.own or self.matrix is None:
+        if self.own or not self.blocked:
             uz, az = self.bridge.monitors()
             w = self.width
             self.buf[i, :w], self.buf[i, w:] = uz, az
@@ -269,6 +292,10 @@ class MonitorBlock:
         if not self.width:
             return
         B = self.buf[:k]
+        if self.dense is not None:
+            for D, cu, ca in self.dense:  # per monitor group (BridgeSolver.monitor_dense)
+                rows[:, cu], rows[:, ca] = dense_block_monitors(D, B)
+            return
         if self.own or self.matrix is None:
             uz, az = B[:, : self.width], B[:, self.width :]
         else:
@@ -304,6 +331,29 @@ def block_product_is_exact(M, G, dofs: np.ndarray, whole: bool, block: int) -> b
         uz, az = block_product(Q, B, n if whole else dofs.size)
         got = np.array([np.concatenate([u, a]) for u, a in zip(uz, az, strict=True)])
         if got.tobytes() != np.array([np.concatenate(w) for w in want]).tobytes():
+            return False
+    return True
+
+
+def dense_block_is_exact(bridge, groups: list[tuple[np.ndarray, np.ndarray]], block: int) -> bool:
+    """Whether :func:`~railvbi.bridge.solver.dense_block_monitors` with each group's ``D``
+    (``BridgeSolver.monitor_dense``: (D, positions of its rows)) gives ``bridge.monitors_of``
+    (the per-step call) step by step bit for bit, for every block of 1 .. ``block`` steps, probed
+    on random states with zeros of both signs among them (the kernels BLAS picks depend on the
+    number of rows, so each count is probed)."""
+    rng = np.random.default_rng(12345)
+    n = groups[0][0].shape[0]
+    w = sum(pos.size for _, pos in groups)
+    S = rng.standard_normal((max(block, 1), 3 * n))
+    S[rng.random(S.shape) < 0.3] = 0.0
+    S[rng.random(S.shape) < 0.5] *= -1.0  # -0.0 among the zeros
+    want = np.array([np.concatenate(bridge.monitors_of(s)) for s in S])
+    B = np.ascontiguousarray(np.concatenate([S[:, :n], S[:, 2 * n :]], axis=1))
+    for k in range(1, S.shape[0] + 1):
+        got = np.empty((k, 2 * w))
+        for D, pos in groups:
+            got[:, pos], got[:, w + pos] = dense_block_monitors(D, B[:k])
+        if got.tobytes() != want[:k].tobytes():
             return False
     return True
 

@@ -112,7 +112,8 @@ def run_scenario(
         train = sc.build_train()
         n_steps = sc.n_steps(train)
         t_setup = time.perf_counter()
-        sim = build_simulation(run_sc, train, n_steps)
+        groups = (len(sc.monitors), len(run_sc.monitors) - len(sc.monitors)) if added else None
+        sim = build_simulation(run_sc, train, n_steps, monitor_groups=groups)
         static = sim.initialize()
         modal = modal_reports(sc, sim.bridge.model)  # a bridge without modes: refused here
         stepper, obj = make_stepper(sim, solver, sc)
@@ -184,10 +185,14 @@ def drop_deck(cols: list[str], data):
     return [cols[i] for i in keep], data[:, keep]
 
 
-def build_simulation(sc: Scenario, train, n_steps: int, bridge_model=None) -> Simulation:
+def build_simulation(
+    sc: Scenario, train, n_steps: int, bridge_model=None, monitor_groups=None
+) -> Simulation:
     """The in-process :class:`Simulation` of ``sc`` for ``train`` (``sc.build_train()``) over
     ``n_steps`` steps: its bridge (``bridge_model`` if already built), track, monitors and
-    contact law."""
+    contact law. ``monitor_groups``: sizes of consecutive groups of ``sc.monitors`` computed apart
+    (``run_scenario``: the scenario's own monitors, as a distributed bridge has them, and the
+    deck points it adds; ``BridgeSolver``)."""
     return Simulation(
         train,
         bridge_model if bridge_model is not None else sc.build_bridge(),
@@ -197,6 +202,7 @@ def build_simulation(sc: Scenario, train, n_steps: int, bridge_model=None) -> Si
         [m.x for m in sc.monitors],
         n_steps,
         sc.contact,
+        monitor_groups,
     )
 
 

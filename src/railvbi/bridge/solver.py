@@ -38,6 +38,11 @@ class BridgeSolver:
     monitor_x : monitor positions along the bridge [m]
     contact_kinds, contact_y : per constrained contact "z" (vertical) or "y" (lateral) and its
         lateral offset from the track centre line [m] (default: vertical on the centre line)
+    monitor_groups : sizes of consecutive groups of ``monitor_x`` whose monitors are computed apart
+        (default: one group), so that a group's numbers do not depend on the others: an
+        in-process run's own monitors and the deck points it adds (``build_simulation``), of which
+        a distributed bridge has the first group only (used by modal models, whose monitors are
+        dense products; :func:`dense_monitor_groups`)
 
     The model provides ``contact_rows(x, kinds, offsets) -> (dofs, vals)`` (one row of W^B per
     contact, held DOFs as index 0 / value 0), ``monitor_rows(x, component)``,
@@ -57,6 +62,7 @@ class BridgeSolver:
         monitor_x=(),
         contact_kinds=None,
         contact_y=None,
+        monitor_groups=None,
     ):
         self.model = model
         self.params = params
@@ -71,6 +77,7 @@ class BridgeSolver:
         mx = np.asarray(monitor_x, dtype=float)
         self._mon = [model.monitor_rows(mx, c) for c in model.monitor_components]
         self._mon_matrix = monitor_matrix(self._mon, model.n_dof)
+        self._mon_dense = dense_monitor_groups(self._mon, model.n_dof, monitor_groups)
         # Khat^-1 on the track DOFs (the DOFs contacts can load), once per run.
         track = np.asarray(model.track_dofs)
         self._tpos = -np.ones(model.n_dof, dtype=int)
@@ -110,7 +117,9 @@ class BridgeSolver:
         return self._mon
 
     @classmethod
-    def for_train(cls, model, params: IntegratorParams, train, speed: float, monitor_x=()):
+    def for_train(
+        cls, model, params: IntegratorParams, train, speed: float, monitor_x=(), monitor_groups=None
+    ):
         """The bridge solver for every contact and moving load of ``train`` (a Train)."""
         return cls(
             model,
@@ -122,6 +131,7 @@ class BridgeSolver:
             monitor_x,
             train.contact_kinds,
             train.contact_y,
+            monitor_groups,
         )
 
     @property
@@ -401,9 +411,25 @@ class BridgeSolver:
     def monitors(self) -> tuple[np.ndarray, np.ndarray]:
         """Vertical displacement [m] and acceleration [m/s^2] at the monitor positions (3D
         bridges: vertical then lateral, one block per component)."""
+        return self.monitors_of(self.s)
+
+    def monitors_of(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`monitors` of the stacked state ``s`` (3 n_dof,): the monitor matrix applied to
+        its displacements and accelerations. Modal models (every monitor row dense over the modes,
+        :func:`dense_monitor_matrix`): one dense product ``[u; a] @ D`` (:func:`dense_monitors`);
+        else the CSR product (:func:`monitor_matrix`)."""
         n = self.model.n_dof
+        groups = self._mon_dense
+        if groups is not None:
+            if len(groups) == 1:
+                return dense_monitors(groups[0][0], s, n)
+            w = self._mon_matrix.shape[0]
+            uz, az = np.empty(w), np.empty(w)
+            for D, pos in groups:
+                uz[pos], az[pos] = dense_monitors(D, s, n)
+            return uz, az
         M = self._mon_matrix
-        return M @ self.s[:n], M @ self.s[2 * n :]
+        return M @ s[:n], M @ s[2 * n :]
 
     @property
     def monitor_matrix(self) -> sp.csr_matrix:
@@ -411,6 +437,93 @@ class BridgeSolver:
         first component, then of the next; columns: the bridge DOFs), entries in the rows' order
         (:func:`monitor_matrix`). Read-only."""
         return self._mon_matrix
+
+    @property
+    def monitor_dense(self) -> list[tuple[np.ndarray, np.ndarray]] | None:
+        """Per monitor group (``monitor_groups``), the transposed dense monitor matrix D_g
+        (n_dof, its rows) that :meth:`monitors` multiplies with and the positions of its rows
+        among the monitor rows, for models whose monitor rows are dense over the DOFs (the modal
+        reductions); else None (:func:`dense_monitor_groups`). Read-only."""
+        return self._mon_dense
+
+
+def dense_monitor_matrix(rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int) -> np.ndarray | None:
+    """The monitor rows as the transposed dense matrix D (n_dof, sum of m), C-contiguous, where
+    every row reads every DOF once in order (dofs 0 .. n_dof - 1: the rows of a modal model, u =
+    Phi q, dense over the modes); None otherwise (or without monitors).
+
+    The monitors of one step are then one dense product ``[u; a] @ D`` (:func:`dense_monitors`,
+    two rows) and those of k steps one product of 2 k rows with the same D: BLAS's kernels add a
+    row's K = n_dof products in the same order whatever the number of rows, so the in-process
+    recorder's blocks and the per-step call (a distributed bridge's message) are the same bits.
+    That is probed where the blocks are used (``railvbi.analysis.history.MonitorBlock``, per-step
+    fallback), not assumed. A 302-point deck of 60 modes: 36 240 products per component and row
+    kind, a sparse kernel's 22 us per step in blocks against 5 us dense."""
+    if not rows or n_dof == 0:
+        return None
+    ref = np.arange(n_dof)
+    for d, _ in rows:
+        d = np.asarray(d)
+        if d.ndim != 2 or d.shape[1] != n_dof or not (d == ref).all():
+            return None
+    D = np.concatenate([np.asarray(v, dtype=float) for _, v in rows], axis=0).T
+    return np.ascontiguousarray(D)
+
+
+def dense_monitor_groups(
+    rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int, groups=None
+) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """:func:`dense_monitor_matrix` per group of consecutive monitors (``groups``: their sizes,
+    default one group of all): [(D_g, positions of its rows among the monitor rows, which are
+    one block of all monitors per component)], or None where the rows are not dense over the
+    DOFs. D_g is the matrix a bridge with group g's monitors alone has (a distributed bridge:
+    the run's own monitors), so a group's products are the same whatever the other groups."""
+    if dense_monitor_matrix(rows, n_dof) is None:
+        return None
+    m = np.asarray(rows[0][0]).shape[0]
+    sizes = [m] if groups is None else [int(g) for g in groups if int(g) > 0]
+    if sum(sizes) != m:
+        raise ValueError(f"monitor groups of {sum(sizes)} monitors for {m} monitors")
+    out = []
+    start = 0
+    for size in sizes:
+        part = [(d[start : start + size], v[start : start + size]) for d, v in rows]
+        D = dense_monitor_matrix(part, n_dof)
+        if D is None:  # pragma: no cover - a part of dense rows is dense
+            return None
+        pos = np.concatenate([c * m + start + np.arange(size) for c in range(len(rows))])
+        out.append((D, pos))
+        start += size
+    return out
+
+
+def dense_monitors(D: np.ndarray, s: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The monitors (displacements, accelerations) of the stacked state ``s`` (3 n,) with the
+    dense transposed monitor matrix ``D`` (n, rows): one BLAS product of the two rows (u, a)
+    of s with D, the product :func:`dense_block_monitors` makes for k steps at once."""
+    Y = s.reshape(3, n)[::2] @ D  # rows: u, a
+    return Y[0], Y[1]
+
+
+DENSE_BLOCK_STEPS = 4  # steps per product of dense_block_monitors (8 rows)
+
+
+def dense_block_monitors(D: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The monitors of k steps at once: ``B`` (k, 2 n), each row a step's displacements then
+    accelerations, times ``D`` (n, rows); (uz, az), each (k, rows).
+
+    The product is made ``DENSE_BLOCK_STEPS`` steps (8 rows) at a time: OpenBLAS runs such
+    products on the calling thread, while it splits the product of a whole 64-step block over
+    its threads, which on a shared 2-core machine costs more CPU time than it saves (measured on
+    the modal arch, 60 modes x 604 rows: 4.2 us a step in products of 8 rows, one thread; 1.4 us
+    of the calling thread's and 2.6 us of CPU time in one product of 128 rows on two threads)."""
+    k, n = B.shape[0], D.shape[0]
+    X = B.reshape(2 * k, n)
+    Y = np.empty((2 * k, D.shape[1]))
+    r = 2 * DENSE_BLOCK_STEPS
+    for i in range(0, 2 * k, r):
+        np.matmul(X[i : i + r], D, out=Y[i : i + r])
+    return Y[0::2], Y[1::2]
 
 
 def monitor_matrix(rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int) -> sp.csr_matrix:

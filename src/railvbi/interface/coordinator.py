@@ -55,6 +55,8 @@ class Simulation:
     monitor_x : monitor positions along the bridge [m]
     n_steps : number of steps to run (the irregularity at the contacts is tabulated for them)
     contact : the validated ``[contact]`` table (None: rigid contact)
+    monitor_groups : sizes of consecutive groups of ``monitor_x`` computed apart (the run's own
+        monitors, the deck points it adds; ``BridgeSolver``)
     """
 
     def __init__(
@@ -67,6 +69,7 @@ class Simulation:
         monitor_x,
         n_steps: int,
         contact: dict | None = None,
+        monitor_groups=None,
     ):
         self.train = train
         self.contact = contact or {"vertical": "rigid"}
@@ -89,7 +92,9 @@ class Simulation:
             self.groups.append((group, np.array(ks), contacts))
             for i, k in enumerate(ks):
                 self.vehicles[k] = VehicleView(group, i)
-        self.bridge = BridgeSolver.for_train(bridge_model, params, train, speed, monitor_x)
+        self.bridge = BridgeSolver.for_train(
+            bridge_model, params, train, speed, monitor_x, monitor_groups
+        )
         self.bridge.last_step = self.n_steps
         self.FV = assemble_vehicle_flexibility(
             [v.flexibility for v in self.vehicles if v is not None],
