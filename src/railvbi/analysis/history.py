@@ -277,7 +277,7 @@ class MonitorBlock:
 
     def keep(self, i: int) -> None:
         """Keep the current state as step ``i`` of the block."""
-        if self.own or not self.blocked:
+        if self.own or (self.matrix is None and self.dense is None):  # step by step
             uz, az = self.bridge.monitors()
             w = self.width
             self.buf[i, :w], self.buf[i, w:] = uz, az
