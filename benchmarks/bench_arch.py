@@ -26,9 +26,11 @@ a transient).
 
 The machine is shared and noisy, so the six cases run interleaved ``--repeats`` times after one
 short warm-up run of each: in repeat r the solver order is rotated by r and the order of the two
-models by r. For each case it reports the MEDIAN and the MIN over the repeats, and the ratios
-coupled/llm and iterative/llm (per model) and full/modal (per solver) from the medians, from the
-mins, and the median of the per-repeat ratios ("paired").
+models by r. The floor of each model (``common.floor_run``) runs right next to that model's llm
+run, before it in even repeats and after it in odd ones, so that each llm/floor pair is
+measured under the same load. For each case it reports the MEDIAN and the MIN over the
+repeats, and the ratios coupled/llm and iterative/llm (per model) and full/modal (per solver)
+from the medians, from the mins, and the median of the per-repeat ratios ("paired").
 
 Target (project acceptance): llm at least 10x faster per step than coupled on the full FE model.
 
@@ -292,11 +294,11 @@ def main(argv=None) -> int:
         models = MODELS[rep % 2 :] + MODELS[: rep % 2]
         order = [(m, s) for m in models for s in solvers]
         line = []
-        for m in models:
-            floors[m].append(floor_run(scs[m]))
-            line.append(f"{m} floor {floors[m][-1]['us_per_step']:.0f}")
         for case in order:
             m, solver = case
+            if solver == "llm" and rep % 2 == 0:  # the floor next to its llm run: before, after
+                floors[m].append(floor_run(scs[m]))
+                line.append(f"{m} floor {floors[m][-1]['us_per_step']:.0f}")
             res = timed_run(scs[m], solver)
             s = res.summary
             per_step[case].append(s["time_per_step_us"])
@@ -311,6 +313,9 @@ def main(argv=None) -> int:
                 first[case] = res
             line.append(f"{m} {solver} {s['time_per_step_us']:.0f}")
             del res
+            if solver == "llm" and rep % 2 == 1:
+                floors[m].append(floor_run(scs[m]))
+                line.append(f"{m} floor {floors[m][-1]['us_per_step']:.0f}")
         for m in models if law else ():
             for solver in CONTACT_SOLVERS[rep % 2 :] + CONTACT_SOLVERS[: rep % 2]:
                 res = timed_run(scs_c[m], solver)
@@ -525,6 +530,7 @@ def main(argv=None) -> int:
             "target": {"full: coupled/llm_min_ratio": TARGET_COUPLED_OVER_LLM, "met": met},
             "iterative_iterations": iterations,
             "floor": floors,
+            "llm_cpu_us_per_step": llm_cpu,
             "agreement": {
                 "metric": "max over columns of max|a-b|/max|a|, a = llm",
                 "rtol": args.rtol,

@@ -19,7 +19,8 @@ The machine is shared and noisy, so the solvers run interleaved (the order rotat
 repeat to the next) ``--repeats`` times, after one short warm-up run of each. For each solver
 it reports the MEDIAN and the MIN over the repeats, and the ratios coupled/llm and
 iterative/llm from the medians, from the mins, and the median of the per-repeat ratios (each
-taken from runs made next to each other).
+taken from runs made next to each other). The floor (``common.floor_run``) runs right next to
+the llm run, before it in even repeats and after it in odd ones.
 
 Target (project acceptance): llm at least 5x faster per step than coupled.
 
@@ -183,9 +184,10 @@ def main(argv=None) -> int:
     for rep in range(args.repeats):
         order = SOLVERS[rep % 3 :] + SOLVERS[: rep % 3]
         line = []
-        floors.append(floor_run(sc))
-        line.append(f"floor {floors[-1]['us_per_step']:8.1f} us")
         for solver in order:
+            if solver == "llm" and rep % 2 == 0:  # the floor next to the llm run: before, after
+                floors.append(floor_run(sc))
+                line.append(f"floor {floors[-1]['us_per_step']:8.1f} us")
             res = timed_run(sc, solver)
             s = res.summary
             per_step[solver].append(s["time_per_step_us"])
@@ -199,6 +201,9 @@ def main(argv=None) -> int:
                 first[solver] = res
             line.append(f"{solver} {s['time_per_step_us']:8.1f} us")
             del res
+            if solver == "llm" and rep % 2 == 1:
+                floors.append(floor_run(sc))
+                line.append(f"floor {floors[-1]['us_per_step']:8.1f} us")
         print(f"  repeat {rep + 1}/{args.repeats} ({', '.join(order)}): " + "  ".join(line), flush=True)
     bench_s = time.perf_counter() - t_bench
 
@@ -342,6 +347,7 @@ def main(argv=None) -> int:
             "target": {"coupled/llm_min_ratio": TARGET_COUPLED_OVER_LLM, "met": met},
             "iterative_iterations": iterations,
             "floor": floors,
+            "llm_cpu_us_per_step": llm_cpu,
             "agreement": {
                 "metric": "max over columns of max|a-b|/max|a|, a = llm",
                 "rtol": args.rtol,
