@@ -110,7 +110,7 @@ def test_history_recorder_monitor_blocks_equal_bridge_monitors_bitwise(name):
     rec = HistoryRecorder(sim, data)
     block = rec.monitor_block
     assert block.blocked
-    if name.startswith("modal"):  # rows dense over the modes: one dense product per block
+    if name.startswith("modal"):  # rows dense over the modes: products per group and block
         assert block.dense is not None and block.matrix is None
     else:
         assert block.matrix is not None and block.dense is None
@@ -163,35 +163,61 @@ def modal_sim(deck: bool = True):
 
 
 def test_dense_monitor_probe_rejects_a_per_step_product_of_other_bits():
-    """The probe of the dense block products (dense_block_is_exact) accepts the bridge's own
-    per-step products and rejects ones that add the same products in another order (the modes
-    reversed: the same numbers to round-off, other bits)."""
+    """The probe of the block products (dense_block_is_exact) accepts the bridge's own choice per
+    monitor group and rejects per-step products that add the same products in another order (the
+    modes reversed: the same numbers to round-off, other bits)."""
+    from types import SimpleNamespace
+
     from railvbi.analysis.history import dense_block_is_exact
-    from railvbi.bridge.solver import dense_monitors
+    from railvbi.bridge.solver import dense_monitor_groups, dense_monitors, monitor_matrix
 
     _, _, _, sim = modal_sim()
     b = sim.bridge
-    groups = b.monitor_dense
-    assert groups is not None and [D.shape[1] for D, _ in groups] == [
-        6,
-        2 * (len(sim.bridge.monitor_rows[0][0]) - 3),
-    ]
-    assert dense_block_is_exact(b, groups, 64)
+    assert b.monitor_groups is not None and len(b.monitor_groups) == 2  # monitors, deck points
+    assert dense_block_is_exact(b, b.monitor_groups, 64)
+    dense = dense_monitor_groups(b.monitor_rows, 9, (3, len(b.monitor_rows[0][0]) - 3))
+    assert dense is not None and [D.shape[1] for D, _ in dense] == [6, b.monitor_matrix.shape[0] - 6]
     w = b.monitor_matrix.shape[0]
+    groups = [(D, pos, monitor_matrix([], 9)) for D, pos in dense]  # every group dense
 
-    class Reversed:
-        def monitors_of(self, s):
-            r = s.reshape(3, 9)[:, ::-1].ravel()
-            uz, az = np.empty(w), np.empty(w)
-            for D, pos in groups:
-                uz[pos], az[pos] = dense_monitors(np.ascontiguousarray(D[::-1]), r, 9)
-            return uz, az
+    def reversed_monitors(s):
+        r = s.reshape(3, 9)[:, ::-1].ravel()
+        uz, az = np.empty(w), np.empty(w)
+        for D, pos in dense:
+            uz[pos], az[pos] = dense_monitors(np.ascontiguousarray(D[::-1]), r, 9)
+        return uz, az
 
+    fake = SimpleNamespace(model=SimpleNamespace(n_dof=9), monitors_of=reversed_monitors)
     s = np.random.default_rng(1).standard_normal(27)
-    np.testing.assert_allclose(
-        np.concatenate(Reversed().monitors_of(s)), np.concatenate(b.monitors_of(s))
-    )
-    assert not dense_block_is_exact(Reversed(), groups, 64)
+    np.testing.assert_allclose(np.concatenate(reversed_monitors(s)), np.concatenate(b.monitors_of(s)))
+    assert not dense_block_is_exact(fake, groups, 64)
+
+
+def test_monitor_groups_take_their_csr_rows_where_the_dense_blocks_are_inexact(monkeypatch):
+    """A monitor group whose dense blocks do not give the per-step bits (forced here for the
+    scenario's own monitors) takes its CSR rows, the other group the dense product: the recorder
+    still writes history_row's rows byte for byte, in blocks; where no group is dense the bridge
+    uses the whole CSR matrix."""
+    import railvbi.bridge.solver as solver
+
+    monkeypatch.setattr(solver, "dense_product_is_exact", lambda D, steps=64: D.shape[1] > 6)
+    sc, train, n, sim = modal_sim()
+    groups = sim.bridge.monitor_groups
+    assert groups is not None and groups[0][0] is None and groups[1][0] is not None
+    data = np.full((n + 1, len(history_columns(train, sc.monitors, sc.monitor_components))), np.nan)
+    rec = HistoryRecorder(sim, data)
+    assert rec.monitor_block.blocked
+    rows = []
+    for step in range(n + 1):
+        if step:
+            sim.step_llm(step)
+        rec.record(step)
+        rows.append(history_row(sim, step))
+    rec.flush()
+    assert np.abs(data[:, 1]).max() > 0.0
+    assert np.array(rows).tobytes() == data.tobytes()
+    monkeypatch.setattr(solver, "dense_product_is_exact", lambda D, steps=64: False)
+    assert modal_sim()[3].bridge.monitor_groups is None
 
 
 def test_modal_monitors_with_deck_points_equal_a_bridge_of_the_monitors_alone_bitwise():
@@ -205,7 +231,7 @@ def test_modal_monitors_with_deck_points_equal_a_bridge_of_the_monitors_alone_bi
     alone = BridgeSolver.for_train(
         sim.bridge.model, sc.integrator_params, train, sc.run["speed"], [m.x for m in own.monitors]
     )
-    assert alone.monitor_dense is not None and len(alone.monitor_dense) == 1
+    assert alone.monitor_groups is not None and len(alone.monitor_groups) == 1
     cols = history_columns(train, sc.monitors, sc.monitor_components)
     data = np.full((n + 1, len(cols)), np.nan)
     rec = HistoryRecorder(sim, data)

@@ -218,10 +218,11 @@ class MonitorBlock:
     of the additions, or of a zero's sign, gives other bits); where it does not hold, and for a
     bridge whose ``monitors`` is not ``BridgeSolver``'s, each step is asked on its own.
 
-    Modal models (``BridgeSolver.monitor_dense``: rows dense over the modes) keep u and a whole
-    and multiply the block with the dense matrix in one BLAS product
+    Modal models (``BridgeSolver.monitor_groups``: rows dense over the modes) keep u and a whole
+    and multiply the block, per monitor group, with the dense matrix in BLAS products
     (``railvbi.bridge.solver.dense_block_monitors``), which ``BridgeSolver.monitors`` makes with
-    two rows per step: probed at construction for every block length 1 .. ``block``
+    two rows per step, or with the group's CSR rows where the bridge found the dense blocks
+    inexact: probed at construction for every block length 1 .. ``block``
     (:func:`dense_block_is_exact`), else step by step."""
 
     def __init__(self, bridge, block: int, mon_u: np.ndarray, mon_a: np.ndarray):
@@ -239,15 +240,15 @@ class MonitorBlock:
         self.n_u = 0
         self.gather = np.zeros(0, dtype=int)
         self.matrix = None
-        self.dense: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        self.dense: list[tuple[np.ndarray | None, Any, np.ndarray, np.ndarray]] | None = None
         if self.own or not self.width:
             self.buf = np.empty((block, 2 * self.width))
             return
-        dense = getattr(bridge, "monitor_dense", None)
-        if dense is not None:  # modal: rows dense over the modes, dense products per block
+        groups = getattr(bridge, "monitor_groups", None)
+        if groups is not None:  # modal: rows dense over the modes, a product per group and block
             self.whole, self.n_u = True, n
-            if dense_block_is_exact(bridge, dense, block):
-                self.dense = [(D, mon_u[pos], mon_a[pos]) for D, pos in dense]
+            if dense_block_is_exact(bridge, groups, block):
+                self.dense = [(D, M_g, mon_u[pos], mon_a[pos]) for D, pos, M_g in groups]
                 self.buf = np.empty((block, 2 * n))
             else:  # pragma: no cover - BLAS adds in another order for other row counts
                 self.buf = np.empty((block, 2 * self.width))
@@ -293,8 +294,11 @@ class MonitorBlock:
             return
         B = self.buf[:k]
         if self.dense is not None:
-            for D, cu, ca in self.dense:  # per monitor group (BridgeSolver.monitor_dense)
-                rows[:, cu], rows[:, ca] = dense_block_monitors(D, B)
+            for D, M_g, cu, ca in self.dense:  # per monitor group (BridgeSolver.monitor_groups)
+                if D is not None:
+                    rows[:, cu], rows[:, ca] = dense_block_monitors(D, B)
+                else:
+                    rows[:, cu], rows[:, ca] = block_product(M_g, B, self.n)
             return
         if self.own or self.matrix is None:
             uz, az = B[:, : self.width], B[:, self.width :]
@@ -335,15 +339,16 @@ def block_product_is_exact(M, G, dofs: np.ndarray, whole: bool, block: int) -> b
     return True
 
 
-def dense_block_is_exact(bridge, groups: list[tuple[np.ndarray, np.ndarray]], block: int) -> bool:
-    """Whether :func:`~railvbi.bridge.solver.dense_block_monitors` with each group's ``D``
-    (``BridgeSolver.monitor_dense``: (D, positions of its rows)) gives ``bridge.monitors_of``
-    (the per-step call) step by step bit for bit, for every block of 1 .. ``block`` steps, probed
-    on random states with zeros of both signs among them (the kernels BLAS picks depend on the
+def dense_block_is_exact(bridge, groups, block: int) -> bool:
+    """Whether the block products of the monitor groups (``BridgeSolver.monitor_groups``: (D or
+    None, positions of its rows, CSR rows); :func:`~railvbi.bridge.solver.dense_block_monitors`
+    with D, else :func:`block_product` with the CSR rows) give ``bridge.monitors_of`` (the
+    per-step call) step by step bit for bit, for every block of 1 .. ``block`` steps, probed on
+    random states with zeros of both signs among them (the kernels BLAS picks depend on the
     number of rows, so each count is probed)."""
     rng = np.random.default_rng(12345)
-    n = groups[0][0].shape[0]
-    w = sum(pos.size for _, pos in groups)
+    n = bridge.model.n_dof
+    w = sum(pos.size for _, pos, _ in groups)
     S = rng.standard_normal((max(block, 1), 3 * n))
     S[rng.random(S.shape) < 0.3] = 0.0
     S[rng.random(S.shape) < 0.5] *= -1.0  # -0.0 among the zeros
@@ -351,8 +356,9 @@ def dense_block_is_exact(bridge, groups: list[tuple[np.ndarray, np.ndarray]], bl
     B = np.ascontiguousarray(np.concatenate([S[:, :n], S[:, 2 * n :]], axis=1))
     for k in range(1, S.shape[0] + 1):
         got = np.empty((k, 2 * w))
-        for D, pos in groups:
-            got[:, pos], got[:, w + pos] = dense_block_monitors(D, B[:k])
+        for D, pos, M_g in groups:
+            block_k = dense_block_monitors(D, B[:k]) if D is not None else block_product(M_g, B[:k], n)
+            got[:, pos], got[:, w + pos] = block_k
         if got.tobytes() != want[:k].tobytes():
             return False
     return True

@@ -77,7 +77,7 @@ class BridgeSolver:
         mx = np.asarray(monitor_x, dtype=float)
         self._mon = [model.monitor_rows(mx, c) for c in model.monitor_components]
         self._mon_matrix = monitor_matrix(self._mon, model.n_dof)
-        self._mon_dense = dense_monitor_groups(self._mon, model.n_dof, monitor_groups)
+        self._mon_groups = monitor_group_products(self._mon, model.n_dof, monitor_groups)
         # Khat^-1 on the track DOFs (the DOFs contacts can load), once per run.
         track = np.asarray(model.track_dofs)
         self._tpos = -np.ones(model.n_dof, dtype=int)
@@ -415,18 +415,22 @@ class BridgeSolver:
 
     def monitors_of(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`monitors` of the stacked state ``s`` (3 n_dof,): the monitor matrix applied to
-        its displacements and accelerations. Modal models (every monitor row dense over the modes,
-        :func:`dense_monitor_matrix`): one dense product ``[u; a] @ D`` (:func:`dense_monitors`);
-        else the CSR product (:func:`monitor_matrix`)."""
+        its displacements and accelerations. Modal models (every monitor row dense over the modes):
+        per monitor group one dense product ``[u; a] @ D`` (:func:`dense_monitors`) where the
+        blocks of the recorder give its bits (:func:`monitor_group_products`), else the group's
+        CSR rows; other models the CSR product (:func:`monitor_matrix`)."""
         n = self.model.n_dof
-        groups = self._mon_dense
+        groups = self._mon_groups
         if groups is not None:
-            if len(groups) == 1:
+            if len(groups) == 1 and groups[0][0] is not None:
                 return dense_monitors(groups[0][0], s, n)
             w = self._mon_matrix.shape[0]
             uz, az = np.empty(w), np.empty(w)
-            for D, pos in groups:
-                uz[pos], az[pos] = dense_monitors(D, s, n)
+            for D, pos, M_g in groups:
+                if D is not None:
+                    uz[pos], az[pos] = dense_monitors(D, s, n)
+                else:  # CSR rows: the same bits as those rows of the whole matrix
+                    uz[pos], az[pos] = M_g @ s[:n], M_g @ s[2 * n :]
             return uz, az
         M = self._mon_matrix
         return M @ s[:n], M @ s[2 * n :]
@@ -439,12 +443,13 @@ class BridgeSolver:
         return self._mon_matrix
 
     @property
-    def monitor_dense(self) -> list[tuple[np.ndarray, np.ndarray]] | None:
-        """Per monitor group (``monitor_groups``), the transposed dense monitor matrix D_g
-        (n_dof, its rows) that :meth:`monitors` multiplies with and the positions of its rows
-        among the monitor rows, for models whose monitor rows are dense over the DOFs (the modal
-        reductions); else None (:func:`dense_monitor_groups`). Read-only."""
-        return self._mon_dense
+    def monitor_groups(self) -> list[tuple[np.ndarray | None, np.ndarray, sp.csr_matrix]] | None:
+        """Per monitor group (``monitor_groups``): (D_g, the positions of its rows among the
+        monitor rows, its CSR rows M_g), D_g the transposed dense monitor matrix (n_dof, its rows)
+        that :meth:`monitors` multiplies with, or None where the group takes its CSR rows; for
+        models whose monitor rows are dense over the DOFs (the modal reductions), else None
+        (:func:`monitor_group_products`). Read-only."""
+        return self._mon_groups
 
 
 def dense_monitor_matrix(rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int) -> np.ndarray | None:
@@ -497,6 +502,55 @@ def dense_monitor_groups(
     return out
 
 
+DENSE_PROBE_STEPS = 64  # block lengths 1 .. this the dense product is probed for (the recorder's)
+
+
+def monitor_group_products(
+    rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int, groups=None, steps: int = DENSE_PROBE_STEPS
+) -> list[tuple[np.ndarray | None, np.ndarray, sp.csr_matrix]] | None:
+    """How each monitor group (:func:`dense_monitor_groups`) is computed: [(D_g or None,
+    positions of its rows, its CSR rows M_g)], None where the rows are not dense over the DOFs
+    (or no group takes the dense product: the whole CSR matrix then). A group takes the dense
+    product where :func:`dense_product_is_exact` holds for its D_g (the blocks of 1 .. ``steps``
+    steps give the per-step bits), else its CSR rows, whose bits are those of the whole matrix's.
+    The choice depends on D_g and the machine's BLAS only, so a distributed bridge (the run's own
+    monitors alone) makes the same choice as the in-process run's first group."""
+    dense = dense_monitor_groups(rows, n_dof, groups)
+    if dense is None:
+        return None
+    out = []
+    start = 0
+    m = np.asarray(rows[0][0]).shape[0]
+    sizes = [m] if groups is None else [int(g) for g in groups if int(g) > 0]
+    for (D, pos), size in zip(dense, sizes, strict=True):
+        part = [(d[start : start + size], v[start : start + size]) for d, v in rows]
+        exact = dense_product_is_exact(D, steps)
+        out.append((D if exact else None, pos, monitor_matrix(part, n_dof)))
+        start += size
+    if all(D is None for D, _, _ in out):
+        return None
+    return out
+
+
+def dense_product_is_exact(D: np.ndarray, steps: int = DENSE_PROBE_STEPS) -> bool:
+    """Whether :func:`dense_block_monitors` with ``D`` gives :func:`dense_monitors` step by step
+    bit for bit for every block of 1 .. ``steps`` steps, probed on random states with zeros of
+    both signs among them (the kernels BLAS picks depend on the number of rows and on the sizes:
+    a 10-mode beam's do not agree, the arch's 60 modes do, here)."""
+    rng = np.random.default_rng(12345)
+    n = D.shape[0]
+    S = rng.standard_normal((max(steps, 1), 3 * n))
+    S[rng.random(S.shape) < 0.3] = 0.0
+    S[rng.random(S.shape) < 0.5] *= -1.0  # -0.0 among the zeros
+    want = np.array([np.concatenate(dense_monitors(D, s, n)) for s in S])
+    B = np.ascontiguousarray(np.concatenate([S[:, :n], S[:, 2 * n :]], axis=1))
+    for k in range(1, S.shape[0] + 1):
+        uz, az = dense_block_monitors(D, B[:k])
+        if np.concatenate([uz, az], axis=1).tobytes() != want[:k].tobytes():
+            return False
+    return True
+
+
 def dense_monitors(D: np.ndarray, s: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """The monitors (displacements, accelerations) of the stacked state ``s`` (3 n,) with the
     dense transposed monitor matrix ``D`` (n, rows): one BLAS product of the two rows (u, a)
@@ -505,24 +559,28 @@ def dense_monitors(D: np.ndarray, s: np.ndarray, n: int) -> tuple[np.ndarray, np
     return Y[0], Y[1]
 
 
-DENSE_BLOCK_STEPS = 4  # steps per product of dense_block_monitors (8 rows)
+DENSE_PRODUCT_SIZE = 8 * 604 * 60  # multiply-adds per product of dense_block_monitors, at most
 
 
 def dense_block_monitors(D: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The monitors of k steps at once: ``B`` (k, 2 n), each row a step's displacements then
     accelerations, times ``D`` (n, rows); (uz, az), each (k, rows).
 
-    The product is made ``DENSE_BLOCK_STEPS`` steps (8 rows) at a time: OpenBLAS runs such
-    products on the calling thread, while it splits the product of a whole 64-step block over
-    its threads, which on a shared 2-core machine costs more CPU time than it saves (measured on
-    the modal arch, 60 modes x 604 rows: 4.2 us a step in products of 8 rows, one thread; 1.4 us
+    The product is made as many steps at a time as keep it within ``DENSE_PRODUCT_SIZE``
+    multiply-adds (the arch's 302 deck points x 2 components x 60 modes: 4 steps, 8 rows; a few
+    monitors: the whole block): OpenBLAS runs such products on the calling thread, while it
+    splits larger ones over its threads, which on a shared 2-core machine costs more CPU time
+    than it saves (measured on the arch: 4.2 us a step in products of 8 rows, one thread; 1.4 us
     of the calling thread's and 2.6 us of CPU time in one product of 128 rows on two threads)."""
     k, n = B.shape[0], D.shape[0]
     X = B.reshape(2 * k, n)
-    Y = np.empty((2 * k, D.shape[1]))
-    r = 2 * DENSE_BLOCK_STEPS
-    for i in range(0, 2 * k, r):
-        np.matmul(X[i : i + r], D, out=Y[i : i + r])
+    r = 2 * max(1, DENSE_PRODUCT_SIZE // (2 * max(D.size, 1)))  # rows per product
+    if r >= 2 * k:
+        Y = X @ D
+    else:
+        Y = np.empty((2 * k, D.shape[1]))
+        for i in range(0, 2 * k, r):
+            np.matmul(X[i : i + r], D, out=Y[i : i + r])
     return Y[0::2], Y[1::2]
 
 
