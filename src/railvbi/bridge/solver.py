@@ -38,6 +38,11 @@ class BridgeSolver:
     monitor_x : monitor positions along the bridge [m]
     contact_kinds, contact_y : per constrained contact "z" (vertical) or "y" (lateral) and its
         lateral offset from the track centre line [m] (default: vertical on the centre line)
+    monitor_groups : sizes of consecutive groups of ``monitor_x`` whose monitors are computed apart
+        (default: one group), so that a group's numbers do not depend on the others: an
+        in-process run's own monitors and the deck points it adds (``build_simulation``), of which
+        a distributed bridge has the first group only (used by modal models, whose monitors are
+        dense products; :func:`dense_monitor_groups`)
 
     The model provides ``contact_rows(x, kinds, offsets) -> (dofs, vals)`` (one row of W^B per
     contact, held DOFs as index 0 / value 0), ``monitor_rows(x, component)``,
@@ -57,6 +62,7 @@ class BridgeSolver:
         monitor_x=(),
         contact_kinds=None,
         contact_y=None,
+        monitor_groups=None,
     ):
         self.model = model
         self.params = params
@@ -71,6 +77,7 @@ class BridgeSolver:
         mx = np.asarray(monitor_x, dtype=float)
         self._mon = [model.monitor_rows(mx, c) for c in model.monitor_components]
         self._mon_matrix = monitor_matrix(self._mon, model.n_dof)
+        self._mon_groups = monitor_group_products(self._mon, model.n_dof, monitor_groups)
         # Khat^-1 on the track DOFs (the DOFs contacts can load), once per run.
         track = np.asarray(model.track_dofs)
         self._tpos = -np.ones(model.n_dof, dtype=int)
@@ -110,7 +117,9 @@ class BridgeSolver:
         return self._mon
 
     @classmethod
-    def for_train(cls, model, params: IntegratorParams, train, speed: float, monitor_x=()):
+    def for_train(
+        cls, model, params: IntegratorParams, train, speed: float, monitor_x=(), monitor_groups=None
+    ):
         """The bridge solver for every contact and moving load of ``train`` (a Train)."""
         return cls(
             model,
@@ -122,6 +131,7 @@ class BridgeSolver:
             monitor_x,
             train.contact_kinds,
             train.contact_y,
+            monitor_groups,
         )
 
     @property
@@ -401,9 +411,29 @@ class BridgeSolver:
     def monitors(self) -> tuple[np.ndarray, np.ndarray]:
         """Vertical displacement [m] and acceleration [m/s^2] at the monitor positions (3D
         bridges: vertical then lateral, one block per component)."""
+        return self.monitors_of(self.s)
+
+    def monitors_of(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`monitors` of the stacked state ``s`` (3 n_dof,): the monitor matrix applied to
+        its displacements and accelerations. Modal models (every monitor row dense over the modes):
+        per monitor group one dense product ``[u; a] @ D`` (:func:`dense_monitors`) where the
+        blocks of the recorder give its bits (:func:`monitor_group_products`), else the group's
+        CSR rows; other models the CSR product (:func:`monitor_matrix`)."""
         n = self.model.n_dof
+        groups = self._mon_groups
+        if groups is not None:
+            if len(groups) == 1 and groups[0][0] is not None:
+                return dense_monitors(groups[0][0], s, n)
+            w = self._mon_matrix.shape[0]
+            uz, az = np.empty(w), np.empty(w)
+            for D, pos, M_g in groups:
+                if D is not None:
+                    uz[pos], az[pos] = dense_monitors(D, s, n)
+                else:  # CSR rows: the same bits as those rows of the whole matrix
+                    uz[pos], az[pos] = M_g @ s[:n], M_g @ s[2 * n :]
+            return uz, az
         M = self._mon_matrix
-        return M @ self.s[:n], M @ self.s[2 * n :]
+        return M @ s[:n], M @ s[2 * n :]
 
     @property
     def monitor_matrix(self) -> sp.csr_matrix:
@@ -411,6 +441,147 @@ class BridgeSolver:
         first component, then of the next; columns: the bridge DOFs), entries in the rows' order
         (:func:`monitor_matrix`). Read-only."""
         return self._mon_matrix
+
+    @property
+    def monitor_groups(self) -> list[tuple[np.ndarray | None, np.ndarray, sp.csr_matrix]] | None:
+        """Per monitor group (``monitor_groups``): (D_g, the positions of its rows among the
+        monitor rows, its CSR rows M_g), D_g the transposed dense monitor matrix (n_dof, its rows)
+        that :meth:`monitors` multiplies with, or None where the group takes its CSR rows; for
+        models whose monitor rows are dense over the DOFs (the modal reductions), else None
+        (:func:`monitor_group_products`). Read-only."""
+        return self._mon_groups
+
+
+def dense_monitor_matrix(rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int) -> np.ndarray | None:
+    """The monitor rows as the transposed dense matrix D (n_dof, sum of m), C-contiguous, where
+    every row reads every DOF once in order (dofs 0 .. n_dof - 1: the rows of a modal model, u =
+    Phi q, dense over the modes); None otherwise (or without monitors).
+
+    The monitors of one step are then one dense product ``[u; a] @ D`` (:func:`dense_monitors`,
+    two rows) and those of k steps one product of 2 k rows with the same D: BLAS's kernels add a
+    row's K = n_dof products in the same order whatever the number of rows, so the in-process
+    recorder's blocks and the per-step call (a distributed bridge's message) are the same bits.
+    That is probed where the blocks are used (``railvbi.analysis.history.MonitorBlock``, per-step
+    fallback), not assumed. A 302-point deck of 60 modes: 36 240 products per component and row
+    kind, a sparse kernel's 22 us per step in blocks against 5 us dense."""
+    if not rows or n_dof == 0:
+        return None
+    ref = np.arange(n_dof)
+    for d, _ in rows:
+        d = np.asarray(d)
+        if d.ndim != 2 or d.shape[1] != n_dof or not (d == ref).all():
+            return None
+    D = np.concatenate([np.asarray(v, dtype=float) for _, v in rows], axis=0).T
+    return np.ascontiguousarray(D)
+
+
+def dense_monitor_groups(
+    rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int, groups=None
+) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """:func:`dense_monitor_matrix` per group of consecutive monitors (``groups``: their sizes,
+    default one group of all): [(D_g, positions of its rows among the monitor rows, which are
+    one block of all monitors per component)], or None where the rows are not dense over the
+    DOFs. D_g is the matrix a bridge with group g's monitors alone has (a distributed bridge:
+    the run's own monitors), so a group's products are the same whatever the other groups."""
+    if dense_monitor_matrix(rows, n_dof) is None:
+        return None
+    m = np.asarray(rows[0][0]).shape[0]
+    sizes = [m] if groups is None else [int(g) for g in groups if int(g) > 0]
+    if sum(sizes) != m:
+        raise ValueError(f"monitor groups of {sum(sizes)} monitors for {m} monitors")
+    out = []
+    start = 0
+    for size in sizes:
+        part = [(d[start : start + size], v[start : start + size]) for d, v in rows]
+        D = dense_monitor_matrix(part, n_dof)
+        if D is None:  # pragma: no cover - a part of dense rows is dense
+            return None
+        pos = np.concatenate([c * m + start + np.arange(size) for c in range(len(rows))])
+        out.append((D, pos))
+        start += size
+    return out
+
+
+DENSE_PROBE_STEPS = 64  # block lengths 1 .. this the dense product is probed for (the recorder's)
+
+
+def monitor_group_products(
+    rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int, groups=None, steps: int = DENSE_PROBE_STEPS
+) -> list[tuple[np.ndarray | None, np.ndarray, sp.csr_matrix]] | None:
+    """How each monitor group (:func:`dense_monitor_groups`) is computed: [(D_g or None,
+    positions of its rows, its CSR rows M_g)], None where the rows are not dense over the DOFs
+    (or no group takes the dense product: the whole CSR matrix then). A group takes the dense
+    product where :func:`dense_product_is_exact` holds for its D_g (the blocks of 1 .. ``steps``
+    steps give the per-step bits), else its CSR rows, whose bits are those of the whole matrix's.
+    The choice depends on D_g and the machine's BLAS only, so a distributed bridge (the run's own
+    monitors alone) makes the same choice as the in-process run's first group."""
+    dense = dense_monitor_groups(rows, n_dof, groups)
+    if dense is None:
+        return None
+    out = []
+    start = 0
+    m = np.asarray(rows[0][0]).shape[0]
+    sizes = [m] if groups is None else [int(g) for g in groups if int(g) > 0]
+    for (D, pos), size in zip(dense, sizes, strict=True):
+        part = [(d[start : start + size], v[start : start + size]) for d, v in rows]
+        exact = dense_product_is_exact(D, steps)
+        out.append((D if exact else None, pos, monitor_matrix(part, n_dof)))
+        start += size
+    if all(D is None for D, _, _ in out):
+        return None
+    return out
+
+
+def dense_product_is_exact(D: np.ndarray, steps: int = DENSE_PROBE_STEPS) -> bool:
+    """Whether :func:`dense_block_monitors` with ``D`` gives :func:`dense_monitors` step by step
+    bit for bit for every block of 1 .. ``steps`` steps, probed on random states with zeros of
+    both signs among them (the kernels BLAS picks depend on the number of rows and on the sizes:
+    a 10-mode beam's do not agree, the arch's 60 modes do, here)."""
+    rng = np.random.default_rng(12345)
+    n = D.shape[0]
+    S = rng.standard_normal((max(steps, 1), 3 * n))
+    S[rng.random(S.shape) < 0.3] = 0.0
+    S[rng.random(S.shape) < 0.5] *= -1.0  # -0.0 among the zeros
+    want = np.array([np.concatenate(dense_monitors(D, s, n)) for s in S])
+    B = np.ascontiguousarray(np.concatenate([S[:, :n], S[:, 2 * n :]], axis=1))
+    for k in range(1, S.shape[0] + 1):
+        uz, az = dense_block_monitors(D, B[:k])
+        if np.concatenate([uz, az], axis=1).tobytes() != want[:k].tobytes():
+            return False
+    return True
+
+
+def dense_monitors(D: np.ndarray, s: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The monitors (displacements, accelerations) of the stacked state ``s`` (3 n,) with the
+    dense transposed monitor matrix ``D`` (n, rows): one BLAS product of the two rows (u, a)
+    of s with D, the product :func:`dense_block_monitors` makes for k steps at once."""
+    Y = s.reshape(3, n)[::2] @ D  # rows: u, a
+    return Y[0], Y[1]
+
+
+DENSE_PRODUCT_SIZE = 8 * 604 * 60  # multiply-adds per product of dense_block_monitors, at most
+
+
+def dense_block_monitors(D: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The monitors of k steps at once: ``B`` (k, 2 n), each row a step's displacements then
+    accelerations, times ``D`` (n, rows); (uz, az), each (k, rows).
+
+    The product is made as many steps at a time as keep it within ``DENSE_PRODUCT_SIZE``
+    multiply-adds (the arch's 302 deck points x 2 components x 60 modes: 4 steps, 8 rows; a few
+    monitors: the whole block): OpenBLAS runs such products on the calling thread, while it
+    splits larger ones over its threads, which on a shared 2-core machine costs more CPU time
+    than it saves (measured on the arch: 4.2 us a step in products of 8 rows, one thread; 1.4 us
+    of the calling thread's and 2.6 us of CPU time in one product of 128 rows on two threads)."""
+    k, n = B.shape[0], D.shape[0]
+    X = B.reshape(2 * k, n)
+    r = 2 * max(1, DENSE_PRODUCT_SIZE // (2 * max(D.size, 1)))  # rows per product
+    if r >= 2 * k:
+        Y = X @ D
+    else:
+        Y = np.empty((2 * k, D.shape[1]))
+        for i in range(0, 2 * k, r):
+            np.matmul(X[i : i + r], D, out=Y[i : i + r])
+    return Y[0::2], Y[1::2]
 
 
 def monitor_matrix(rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int) -> sp.csr_matrix:
@@ -436,13 +607,20 @@ def monitor_matrix(rows: list[tuple[np.ndarray, np.ndarray]], n_dof: int) -> sp.
 
 @functools.lru_cache(maxsize=32)
 def _lower(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices (row-major, n x n) of the strict lower triangle and of its mirror above."""
     i, j = np.tril_indices(n, -1)
-    i.flags.writeable = j.flags.writeable = False
-    return i, j
+    lo, up = i * n + j, j * n + i
+    lo.flags.writeable = up.flags.writeable = False
+    return lo, up
 
 
 def _mirrored(F: np.ndarray) -> np.ndarray:
-    """``F`` (square) with its strict lower triangle replaced by the upper one, in place."""
-    i, j = _lower(F.shape[0])
-    F[i, j] = F[j, i]
+    """``F`` (square) with its strict lower triangle replaced by the upper one, in place where F
+    is C-contiguous (as the products give it; else in a copy): one flat gather and scatter, a
+    third of the time of 2-D fancy indexing on the few contacts on a deck."""
+    if not F.flags.c_contiguous:  # pragma: no cover - the products give contiguous F
+        F = np.ascontiguousarray(F)
+    lo, up = _lower(F.shape[0])
+    f = F.reshape(-1)  # a view
+    f[lo] = f[up]
     return F
