@@ -32,7 +32,9 @@ SPANS = {
 }
 
 
-def beam(L: int, speed_kmh: float, train: str, dt: float | None = None):
+def beam(L: int, speed_kmh: float, train: str, dt: float | None = None, exact: bool = False):
+    """A simply supported span of SPANS under moving forces (``exact``: validated for the exact
+    modal engine, a sweep's ``--engine fast``: its own time step rule)."""
     m, EI, kind = SPANS[L]
     run = {"speed": speed_kmh / 3.6, "integrator": "newmark"}
     if dt is not None:
@@ -49,7 +51,8 @@ def beam(L: int, speed_kmh: float, train: str, dt: float | None = None):
                 "damping": {"kind": "en1991", "bridge_type": kind, "delta_zeta": True},
             },
             "train": {"preset": train, "model": "moving_force"},
-        }
+        },
+        exact_step=exact,
     )
 
 
@@ -236,41 +239,20 @@ def test_the_deck_wide_envelope_does_not_depend_on_the_mesh():
         assert a20 == pytest.approx(a80, rel=1e-3) and x20 == pytest.approx(x80, abs=1e-9)
 
 
-def exact_beam(L: int, speed_kmh: float, train: str, dt: float | None = None):
-    """:func:`beam` validated for the exact modal engine (a sweep's ``--engine fast``)."""
-    m, EI, kind = SPANS[L]
-    run = {"speed": speed_kmh / 3.6}
-    if dt is not None:
-        run["dt"] = dt
-    raw = {
-        "run": run,
-        "bridge": {
-            "kind": "beam",
-            "spans": [float(L)],
-            "EI": EI,
-            "mass": m,
-            "elements_per_span": 20,
-            "damping": {"kind": "en1991", "bridge_type": kind, "delta_zeta": True},
-        },
-        "train": {"preset": train, "model": "moving_force"},
-    }
-    return validate(raw, exact_step=True)
-
-
 @pytest.mark.parametrize("L,train,speed", CASES, ids=[f"{c[0]}m-{c[1]}-{c[2]}" for c in CASES])
 def test_the_exact_engines_step_samples_the_converged_peaks(L, train, speed):
     """The exact modal engine of moving forces takes 40 steps per cut-off period (1 / (40 f_c)
     rounded down to two digits: the hand rule); at that step its deck-wide filtered peak and
     peak displacement are within 0.5% of those at a quarter of the step (measured: 0.03% at
     most on these six cases; the sampling bound for a component at the cut-off is 0.31%)."""
-    sc = exact_beam(L, speed, train)
+    sc = beam(L, speed, train, exact=True)
     rule = sc.run["dt_rule"]
     assert rule["governing"] == "cut-off" and "40 steps per period" in rule["statement"]
     exact = 1.0 / (40 * rule["cutoff_hz"])
     e = math.floor(math.log10(exact)) - 1
     assert sc.run["dt"] == pytest.approx(math.floor(exact / 10.0**e + 1e-9) * 10.0**e, rel=1e-9)
     assert sc.run["dt"] > beam(L, speed, train).run["dt"]  # coarser than the step engine's
-    fine = exact_beam(L, speed, train, dt=sc.run["dt"] / 4)
+    fine = beam(L, speed, train, dt=sc.run["dt"] / 4, exact=True)
     peaks = []
     for s in (sc, fine):
         r = fast_engine(s.with_deck())
@@ -294,7 +276,8 @@ def test_a_fast_sweep_states_the_exact_rule_and_interaction_keeps_the_step_rule(
     assert not any("coarser than the time step rule" in w for w in res.meta["warnings"])
     step = railvbi.sweep(sc20, "HSLM-A1", [200.0], overrides=["run.dt=auto"])
     assert {r["dt"] for r in step.rows} == {0.00041}
-    raw = {**exact_beam(15, 200, "HSLM-A1").raw, "train": {"preset": "HSLM-A1", "model": "sprung_mass"}}
+    raw = {**beam(15, 200, "HSLM-A1", exact=True).raw}
+    raw["train"] = {"preset": "HSLM-A1", "model": "sprung_mass"}
     raw["run"] = {**raw["run"], "integrator": "generalized-alpha"}
     inter = validate(raw, exact_step=True)
     assert "80 steps per period" in inter.run["dt_rule"]["statement"]
