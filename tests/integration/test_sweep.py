@@ -66,6 +66,26 @@ def test_jobs_2_gives_the_same_table_as_jobs_1(scenario, reference, tmp_path):
     assert plots == ["deck.png", "monitor-3.75.png", "monitor-7.5.png"]
 
 
+def test_the_cli_with_forked_workers_gives_the_same_table_and_report(scenario, reference, tmp_path):
+    """`railvbi sweep --jobs 2` as a user runs it (a fresh process: its worker forked,
+    railvbi.sweeps.threads.start_method): the same table as --jobs 1; the plots drawn by the
+    worker (sent back as PNG, decoded for the PDF) byte-identical to those one process draws; the
+    PDF holds the statement in the viewer's Courier (nothing embedded) and one image per plot."""
+    one, two = tmp_path / "j1", tmp_path / "j2"
+    run_sweep(scenario, one, TRAINS, parse_speeds(SPEEDS))
+    cmd = [sys.executable, "-m", "railvbi", "sweep", str(scenario), "--out", str(two)]
+    cmd += ["--trains", ",".join(TRAINS), "--speeds", SPEEDS, "--jobs", "2"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (two / "envelopes.csv").read_bytes() == reference
+    for name in ("deck.png", "monitor-3.75.png", "monitor-7.5.png"):
+        assert (two / "plots" / name).read_bytes() == (one / "plots" / name).read_bytes(), name
+    pdf = (two / "report.pdf").read_bytes()
+    assert b"/BaseFont /Courier" in pdf and b"/FontFile" not in pdf
+    assert pdf.count(b"/Subtype /Image") == 3
+    assert len(pdf) > 0.5 * len((one / "report.pdf").read_bytes())
+
+
 def test_interrupted_then_resumed_gives_the_same_table(scenario, reference, tmp_path):
     """Stopped after 3 analyses (Ctrl-C in the progress callback) and with a torn last line in the
     log, the resumed sweep runs only the 7 missing analyses and writes the same table."""

@@ -66,15 +66,14 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Run (or resume) the sweep; print the output folder and any warnings."""
-    import os
     import shutil
     import signal
     from pathlib import Path
 
-    from railvbi.sweeps.threads import keep_freed_memory, thread_environment
+    from railvbi.sweeps.threads import apply_thread_environment, keep_freed_memory
 
     if args.dask is None:  # before numpy is imported (railvbi.sweeps.threads)
-        os.environ.update(thread_environment(args.engine, args.jobs))
+        apply_thread_environment(args.engine, args.jobs)
         keep_freed_memory()
 
     from railvbi.analysis.progress import Progress

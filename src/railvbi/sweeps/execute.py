@@ -298,14 +298,17 @@ def run_sweep(
 
 
 def _start_workers(engine: str, jobs: int):
-    """The ``jobs - 1`` spawned worker processes of a sweep (one BLAS thread each for the fast
-    engine: :mod:`railvbi.sweeps.threads`); they import the engine while the sweep's checks run."""
+    """The ``jobs - 1`` worker processes of a sweep (one BLAS thread each for the fast engine:
+    :mod:`railvbi.sweeps.threads`), forked where that is safe, else spawned
+    (:func:`railvbi.sweeps.threads.start_method`); they import the engine while the sweep's
+    checks run."""
     import multiprocessing as mp
 
-    from railvbi.sweeps.threads import child_threads
+    from railvbi.sweeps.threads import child_threads, start_method
 
+    method = start_method(engine, jobs)
     with child_threads(engine, jobs):
-        return mp.get_context("spawn").Pool(jobs - 1, initializer=_worker_init, initargs=(engine,))
+        return mp.get_context(method).Pool(jobs - 1, initializer=_worker_init, initargs=(engine,))
 
 
 def _run_sweep(

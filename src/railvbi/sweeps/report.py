@@ -203,6 +203,26 @@ def render(rows: list[dict], meta: dict, what: str | None) -> tuple[bytes, objec
     return _png(monitor_figure(rows, meta, what))
 
 
+def render_png(rows: list[dict], meta: dict, what: str | None) -> bytes | None:
+    """:func:`render` in a worker process: the PNG bytes only (the pixels of a plot are 3.6 MB
+    against its PNG's 0.5 MB: sent back through the pool's pipe while the parent was drawing,
+    they held the worker a third of a plot's time; :func:`_with_pixels` decodes them)."""
+    drawn = render(rows, meta, what)
+    return None if drawn is None else drawn[0]
+
+
+def _with_pixels(png: bytes | None) -> tuple[bytes, object] | None:
+    """(PNG bytes, its pixels as :func:`_png` gives them) from the PNG bytes."""
+    if png is None:
+        return None
+    import numpy as np
+    from PIL import Image
+
+    with Image.open(io.BytesIO(png)) as img:
+        px = np.asarray(img.convert("RGB" if img.mode == "RGB" else "RGBA"))
+    return png, np.ascontiguousarray(px)
+
+
 def warm_up() -> None:
     """Import what drawing needs and draw once what the plots draw (fonts, text, mathtext,
     markers, a legend, PNG): a sweep's processes do it while analyses run."""
@@ -228,9 +248,9 @@ def write_report(out: Path, rows: list[dict], meta: dict, pool=None) -> list[Pat
     names = figure_names(meta)
     drawn: Iterator[tuple[bytes, object] | None]
     if pool is not None:  # (the first drawn here while the workers draw the others)
-        later = [pool.apply_async(render, (rows, meta, what)) for _, what in names[1:]]
+        later = [pool.apply_async(render_png, (rows, meta, what)) for _, what in names[1:]]
         first = render(rows, meta, names[0][1])
-        drawn = itertools.chain([first], (r.get() for r in later))
+        drawn = itertools.chain([first], (_with_pixels(r.get()) for r in later))
     else:
         drawn = (render(rows, meta, what) for _, what in names)
     kept: list[tuple[str, bytes]] = []
@@ -320,6 +340,18 @@ def verdict_lines(rows: list[dict], meta: dict) -> list[str]:
     return lines
 
 
+def _text_fonts(lines: list[str]) -> dict:
+    """The PDF's font for the statement pages: the PDF viewer's own Courier (one of the 14
+    standard PDF fonts, nothing embedded) when every character is in its encoding (cp1252), else
+    DejaVu Sans Mono embedded (matplotlib subsets it: 0.36 s of a report's 1.2 s in the PDF, on a
+    loaded 2-core machine, against 0.04 s with Courier)."""
+    try:
+        "".join(lines).encode("cp1252")
+    except UnicodeEncodeError:
+        return {}
+    return {"pdf.use14corefonts": True}
+
+
 def _pdf(rows: list[dict], meta: dict, pixels) -> bytes:
     """report.pdf (matplotlib's PDF backend): a page of the statement (verdict_lines), then the
     plots, each the figure's pixels as drawn for its PNG (``pixels``: RGB(A) arrays at DPI, an
@@ -334,17 +366,19 @@ def _pdf(rows: list[dict], meta: dict, pixels) -> bytes:
         lines: list[str] = [f"Dynamic analysis: {Path(meta['scenario']).name}", ""]
         for text in verdict_lines(rows, meta):
             lines += textwrap.wrap(text, 110, subsequent_indent="    ")
-        for start in range(0, len(lines), 60):
-            fig = Figure(figsize=(8.27, 11.69))
-            fig.text(
-                0.06,
-                0.96,
-                "\n".join(lines[start : start + 60]),
-                va="top",
-                family="monospace",
-                fontsize=7,
-            )
-            pdf.savefig(fig)
+        with matplotlib.rc_context(_text_fonts(lines)):
+            for start in range(0, len(lines), 60):
+                fig = Figure(figsize=(8.27, 11.69))
+                fig.text(
+                    0.06,
+                    0.96,
+                    "\n".join(lines[start : start + 60]),
+                    va="top",
+                    family="monospace",
+                    fontsize=7,
+                    weight="medium",  # (Courier's weight: no fallback message)
+                )
+                pdf.savefig(fig)
         for px in pixels:
             h, w = px.shape[:2]
             fig = Figure(figsize=(w / DPI, h / DPI), dpi=DPI)

@@ -39,6 +39,41 @@ def thread_environment(engine: str, jobs: int) -> dict[str, str]:
     return {k: n for k in BLAS_VARIABLES if k not in os.environ}
 
 
+_SET_BEFORE_NUMPY: list[tuple[str, int]] = []  # (engine, jobs) of apply_thread_environment
+
+
+def apply_thread_environment(engine: str, jobs: int) -> None:
+    """Set :func:`thread_environment` in os.environ for this process and its workers (the CLI,
+    before numpy is imported); noted for :func:`start_method` when numpy was not yet loaded
+    (its BLAS then reads them)."""
+    import sys
+
+    os.environ.update(thread_environment(engine, jobs))
+    if "numpy" not in sys.modules:
+        _SET_BEFORE_NUMPY.append((engine, jobs))
+
+
+def start_method(engine: str, jobs: int) -> str:
+    """How a sweep's worker processes start: ``"fork"`` where that is safe and gives them what
+    spawned ones would have, else ``"spawn"``.
+
+    A forked worker starts with this process's imports (numpy, scipy, railvbi: half a second of
+    a spawned worker's start on a quiet machine, a second on a loaded one) but also with its BLAS
+    library as this process configured it and with none of its other threads. So fork only on
+    Linux (elsewhere fork is unsafe or absent), with this process single-threaded, and when the
+    BLAS variables were set for this sweep before numpy was loaded (``railvbi sweep``:
+    :func:`apply_thread_environment`); the Python API, whose caller may have loaded numpy with
+    other threads, gets spawned workers."""
+    import sys
+    import threading
+
+    if sys.platform != "linux" or threading.active_count() > 1:
+        return "spawn"
+    if (engine, jobs) not in _SET_BEFORE_NUMPY or thread_environment(engine, jobs):
+        return "spawn"
+    return "fork"
+
+
 @contextlib.contextmanager
 def child_threads(engine: str, jobs: int) -> Iterator[None]:
     """os.environ with :func:`thread_environment` while worker processes are started (they
