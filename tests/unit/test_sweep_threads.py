@@ -37,8 +37,7 @@ def test_fork_when_the_variables_were_set_before_numpy_and_one_thread_runs(clean
     monkeypatch.setattr(threads, "_SET_BEFORE_NUMPY", [("fast", 2)])
     for k in threads.BLAS_VARIABLES:
         monkeypatch.setenv(k, "1")
-    if threading.active_count() > 1:
-        pytest.skip("this test process runs other threads")  # (then the next test covers it)
+    monkeypatch.setattr(threading, "active_count", lambda: 1)  # (the suite's own threads aside)
     assert threads.start_method("fast", 2) == "fork"
     assert threads.start_method("step", 2) == "spawn"  # (set for another sweep)
     monkeypatch.delenv("OMP_NUM_THREADS")

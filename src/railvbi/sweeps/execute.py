@@ -264,8 +264,12 @@ def run_sweep(
     analyses at dt / 2 (:func:`verify_time_step`), in envelopes.json ``sweep.verify_dt``.
     """
     pool = None
+    forked = False
     cpus = os.cpu_count() or 1
     if dask is None and isinstance(jobs, int) and 1 < jobs <= MAX_JOBS_PER_CPU * cpus:
+        from railvbi.sweeps.threads import start_method
+
+        forked = start_method(engine, jobs) == "fork"
         pool = _start_workers(engine, jobs)
         if report:  # the workers' first task, while this process runs the checks
             for _ in range(jobs - 1):
@@ -290,6 +294,7 @@ def run_sweep(
             warn=warn,
             verify_dt=verify_dt,
             pool=pool,
+            forked=forked,
         )
     finally:
         if pool is not None:
@@ -331,8 +336,9 @@ def _run_sweep(
     warn: Callable[[str], None] | None = None,
     verify_dt: bool = False,
     pool=None,
+    forked: bool = False,
 ) -> SweepResult:
-    """:func:`run_sweep` (``pool``: its workers, or None)."""
+    """:func:`run_sweep` (``pool``: its workers, or None; ``forked``: they were forked)."""
     from railvbi.scenario import trainsets
 
     out = Path(out)
@@ -532,10 +538,39 @@ def _run_sweep(
     write_table(out, rows, meta)
     result = SweepResult(rows, meta, out, len(todo), walls)
     if report:
-        from railvbi.sweeps.report import write_report
+        from railvbi.sweeps.report import drawn_figures, write_report
 
-        write_report(out, rows, meta, pool=pool)
+        drawers = _report_drawers(pool, jobs, len(drawn_figures(rows, meta))) if forked else None
+        try:
+            write_report(out, rows, meta, pool=pool if drawers is None else drawers)
+        finally:
+            if drawers not in (None, pool):
+                drawers.terminate()
+                drawers.join()
     return result
+
+
+def _report_drawers(pool, jobs: int, n_plots: int):
+    """The processes that draw the report's plots besides this one, which draws the first
+    (:func:`railvbi.sweeps.report.write_report`), when the sweep's workers were forked: one per
+    plot, at most 2 x jobs - 1, so that the plots are drawn all at once. The analyses' pool when
+    it has that many workers; otherwise it is ended (and its threads) and as many processes are
+    forked from this one, which has drawn before (:func:`_warm_report`): a few milliseconds
+    each, against a plot's second or so (with --jobs 2 the one worker drew two of the three
+    plots one after the other while this process waited). None (the plots drawn here, one after
+    the other) if this process cannot fork safely by then (railvbi.sweeps.threads.start_method)."""
+    import multiprocessing as mp
+
+    from railvbi.sweeps.threads import can_fork
+
+    want = min(n_plots, 2 * jobs) - 1
+    if pool is None or want <= jobs - 1:
+        return pool
+    pool.terminate()  # (its work is done: the workers end, then the pool's threads)
+    pool.join()
+    if not can_fork():
+        return None
+    return mp.get_context("fork").Pool(want, initializer=_drawer_init)
 
 
 def governing_analyses(rows: list[dict]) -> list[int]:
@@ -676,15 +711,22 @@ def _damping_statement(sc: Scenario) -> str:
     return damping_report(sc)["statement"]
 
 
+def _drawer_init() -> None:
+    """A worker leaves Ctrl-C to the parent and ends at SIGTERM (Pool.terminate), whatever
+    handlers a forked one inherited (the CLI's SIGTERM handler raises KeyboardInterrupt)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _worker_init(engine: str = "step") -> None:
     """Workers leave Ctrl-C to the parent (which terminates them), reuse the memory they free
     (:func:`railvbi.sweeps.threads.keep_freed_memory`) and import the engine's modules before
     the first task comes."""
-    import signal
-
     from railvbi.sweeps.threads import keep_freed_memory
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _drawer_init()
     keep_freed_memory()
     if engine == "fast":
         import railvbi.fast  # noqa: F401  (scipy.signal)

@@ -195,6 +195,13 @@ def figure_names(meta: dict) -> list[tuple[str, str | None]]:
     return names + [("vehicles.png", "vehicles")]
 
 
+def drawn_figures(rows: list[dict], meta: dict) -> list[tuple[str, str | None]]:
+    """:func:`figure_names` that have something to draw (the vehicles' plot only for
+    interaction models)."""
+    has_vehicles = any("carbody_az_max" in r or "wheel_force_ratio_min" in r for r in rows)
+    return [(n, w) for n, w in figure_names(meta) if w != "vehicles" or has_vehicles]
+
+
 def render(rows: list[dict], meta: dict, what: str | None) -> tuple[bytes, object] | None:
     """One plot of :func:`figure_names` drawn: (PNG bytes, pixels), or None (no vehicles)."""
     if what == "vehicles":
@@ -245,7 +252,7 @@ def write_report(out: Path, rows: list[dict], meta: dict, pool=None) -> list[Pat
     out = Path(out)
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
-    names = figure_names(meta)
+    names = drawn_figures(rows, meta)
     drawn: Iterator[tuple[bytes, object] | None]
     if pool is not None:  # (the first drawn here while the workers draw the others)
         later = [pool.apply_async(render_png, (rows, meta, what)) for _, what in names[1:]]

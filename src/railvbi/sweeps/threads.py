@@ -64,10 +64,7 @@ def start_method(engine: str, jobs: int) -> str:
     BLAS variables were set for this sweep before numpy was loaded (``railvbi sweep``:
     :func:`apply_thread_environment`); the Python API, whose caller may have loaded numpy with
     other threads, gets spawned workers."""
-    import sys
-    import threading
-
-    if sys.platform != "linux" or threading.active_count() > 1:
+    if not can_fork():
         return "spawn"
     if (engine, jobs) not in _SET_BEFORE_NUMPY or thread_environment(engine, jobs):
         return "spawn"
@@ -105,3 +102,12 @@ def keep_freed_memory() -> bool:
     ok = mallopt(_M_MMAP_THRESHOLD, KEEP_BYTES) == 1
     ok = mallopt(_M_TRIM_THRESHOLD, KEEP_BYTES) == 1 and ok
     return mallopt(_M_TOP_PAD, 64 << 20) == 1 and ok
+
+
+def can_fork() -> bool:
+    """Whether this process may fork workers: on Linux, with no thread but this one running (a
+    forked child has only the thread that forked; a lock another thread held stays locked)."""
+    import sys
+    import threading
+
+    return sys.platform == "linux" and threading.active_count() == 1
