@@ -291,6 +291,13 @@ def validate(
 
     contact = _validate_contact(raw.get("contact", {}), vehicles, run, file)
     sc = Scenario(file, raw, run, bridge, tuple(vehicles), irr, tuple(mons), base_dir, (), contact)
+    return _with_step(sc, exact_step)
+
+
+def _with_step(sc: Scenario, exact_step: bool) -> Scenario:
+    """The end of :func:`validate`: ``run.dt`` chosen by the rule where it is left out, then the
+    checks that need the built objects."""
+    run = sc.run
     run["dt_rule"] = None
     if run["dt"] is None:  # chosen by the rule (scenario/timestep.py), stated in summary.json
         exact = exact_step and all(v["kind"] == "moving_force" for v in sc.vehicles)
@@ -298,6 +305,25 @@ def validate(
         run["dt"] = run["dt_rule"]["dt"]
     _check_buildable(sc)
     return sc
+
+
+def at_speed(sc: Scenario, speed: float, *, exact_step: bool = False) -> Scenario:
+    """What :func:`validate` gives for ``sc.raw`` with ``run.speed = speed`` (``sc`` itself from
+    :func:`validate` with this ``exact_step``), without checking again what does not depend on
+    the speed: the run table is checked again, the step chosen again where the rule chooses it
+    (the axle passing frequency is the speed's), and the checks that need the built objects run
+    again; the bridge, vehicles, irregularity, monitors and contact are ``sc``'s (the same
+    objects). A sweep's analyses of one train (1 ms of the fast engine's 9 ms an analysis was
+    its validation, on a loaded 2-core machine). With creep contact, whose checks and vehicle
+    settings involve the speed, the scenario is validated in full."""
+    raw = {**sc.raw, "run": {**sc.raw["run"], "speed": speed}}
+    if sc.contact["lateral"] == "creep":
+        return validate(raw, sc.path, sc.base_dir, exact_step=exact_step)
+    run_raw = raw["run"]
+    if run_raw.get("dt") == "auto":  # as left out: the rule's step (validate)
+        run_raw = {k: v for k, v in run_raw.items() if k != "dt"}
+    run = validate_table(run_raw, RUN, "run", sc.path)
+    return _with_step(dataclasses.replace(sc, raw=raw, run=run), exact_step)
 
 
 _VEHICLES: dict[tuple, dict] = {}  # (kind, entry's items) -> the entry checked (this process)

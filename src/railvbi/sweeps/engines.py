@@ -105,6 +105,26 @@ def fast_applicable(sc: Scenario) -> None:
         interaction.require_compiled()
 
 
+_LAST_TRAIN: list = [None, None, None]  # [vehicle entries, their moving-force train, its loads]
+
+
+def _moving_forces_train(sc: Scenario):
+    """(``sc.build_train()``, its moving-force loads (start positions, forces) as read-only
+    arrays); a train of moving forces (nothing in it changes as it runs) is built once for the
+    scenarios that share its vehicle entries (a sweep's analyses of one train:
+    :func:`railvbi.scenario.load.at_speed`; 0.8 ms of a 9 ms analysis, on a loaded 2-core
+    machine)."""
+    if _LAST_TRAIN[0] is sc.vehicles:
+        return _LAST_TRAIN[1], _LAST_TRAIN[2]
+    train = sc.build_train()
+    loads = (train.load_x0, train.load_forces)
+    for a in loads:
+        a.setflags(write=False)
+    if all(v["kind"] == "moving_force" for v in sc.vehicles):
+        _LAST_TRAIN[:] = [sc.vehicles, train, loads]
+    return train, loads
+
+
 def fast_engine(sc: Scenario) -> Response | ModalResponse:
     """The fast exact engines of :mod:`railvbi.fast` on a 2D beam.
 
@@ -122,7 +142,7 @@ def fast_engine(sc: Scenario) -> Response | ModalResponse:
 
     if sc.bridge["kind"] != "beam":
         raise FastEngineError("bridge.kind: the fast engine needs a 2D beam (use --engine step)")
-    train = sc.build_train()
+    train, (load_x0, load_forces) = _moving_forces_train(sc)
     key = _bridge_key(sc)
     if train.n_constraints:
         from railvbi.analysis import fast_run
@@ -144,8 +164,8 @@ def fast_engine(sc: Scenario) -> Response | ModalResponse:
         basis = _FAST_BASES[key] = basis_from_model(model, max_frequency=4.0 * fc)
     r = moving_forces(
         basis,
-        train.load_x0,
-        train.load_forces,
+        load_x0,
+        load_forces,
         sc.run["speed"],
         sc.run["dt"],
         sc.n_steps(train),

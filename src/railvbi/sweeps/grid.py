@@ -8,7 +8,7 @@ from pathlib import Path
 
 from railvbi._version import __version__
 from railvbi.errors import InputError
-from railvbi.scenario.load import apply_overrides, validate
+from railvbi.scenario.load import apply_overrides, at_speed, validate
 from railvbi.scenario.model import Scenario
 from railvbi.scenario.schema import ScenarioError
 
@@ -91,19 +91,38 @@ class Context:
     checkpoints: str | None = None
 
 
+_BY_TRAIN: list = [None, {}]  # [the context last seen, {train: its first analysis' scenario}]
+
+
 def analysis_scenario(ctx: Context, analysis: Analysis) -> Scenario:
     """The scenario of one analysis: train.preset, train.model and run.speed set, run.duration
-    removed (computed per speed)."""
+    removed (computed per speed). Validated in full for the first analysis of each train with
+    a context (a worker gets one with each chunk), then the same at another speed
+    (:func:`railvbi.scenario.load.at_speed`: what validating it in full gives)."""
+    exact = ctx.engine == "fast"
+    speed = analysis.speed_kmh * KMH
+    if _BY_TRAIN[0] is not ctx:
+        _BY_TRAIN[:] = [ctx, {}]
+    first = _BY_TRAIN[1].get(analysis.train)
+    if first is not None:
+        return at_speed(first, speed, exact_step=exact)
+    sc = _validated(ctx, analysis.train, speed, exact)
+    _BY_TRAIN[1][analysis.train] = sc
+    return sc
+
+
+def _validated(ctx: Context, train: str, speed: float, exact: bool) -> Scenario:
+    """:func:`analysis_scenario` validated in full."""
     raw = apply_overrides(ctx.raw, [], ctx.file)
     raw.setdefault("train", {})
     if not isinstance(raw["train"], dict):
         raise ScenarioError(ctx.file, "train", "must be a table")
-    raw["train"]["preset"] = analysis.train
+    raw["train"]["preset"] = train
     if ctx.model is not None:
         raw["train"]["model"] = ctx.model
-    raw["run"]["speed"] = analysis.speed_kmh * KMH
+    raw["run"]["speed"] = speed
     raw["run"].pop("duration", None)
-    return validate(raw, ctx.file, Path(ctx.base_dir), exact_step=ctx.engine == "fast")
+    return validate(raw, ctx.file, Path(ctx.base_dir), exact_step=exact)
 
 
 def resolved_model(train: str, model: str | None) -> str:
