@@ -73,10 +73,19 @@ class TimeStepRule:
 _FREQUENCIES: dict[str, tuple[float, ...]] = {}  # bridge digest -> lowest vertical frequencies
 
 
+_LAST_BRIDGE: list = [None, ""]  # [the bridge table last digested, its digest]
+
+
 def bridge_key(bridge: dict) -> str:
-    """SHA-256 of a bridge table (what identifies its modes)."""
+    """SHA-256 of a bridge table (what identifies its modes); the same table object as last
+    time is not digested again (a validated table is not changed; a sweep's analyses of one
+    train share theirs: railvbi.scenario.load.at_speed)."""
+    if _LAST_BRIDGE[0] is bridge:
+        return _LAST_BRIDGE[1]
     text = json.dumps(bridge, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()
+    key = hashlib.sha256(text.encode()).hexdigest()
+    _LAST_BRIDGE[:] = [bridge, key]
+    return key
 
 
 def bridge_vertical_frequencies(sc, model=None, n: int = 3) -> tuple[float, ...]:
@@ -144,6 +153,8 @@ def _train_terms(sc) -> tuple[list[float], list[tuple[str, float]]]:
     """The train's part of the rule: ([the shortest distance between two contacts] or [], the
     compliant contacts' frequencies :func:`contact_frequencies`), once per train and contact
     table in this process (a sweep asks for every speed of each train)."""
+    if _LAST_TERMS[0] is sc.vehicles and _LAST_TERMS[1] is sc.contact:  # (at_speed's scenarios)
+        return _LAST_TERMS[2]
     key = json.dumps([sc.vehicles, sc.contact], sort_keys=True, default=str)
     got = _TRAIN_TERMS.get(key)
     if got is None:
@@ -151,7 +162,11 @@ def _train_terms(sc) -> tuple[list[float], list[tuple[str, float]]]:
         x = np.unique(np.concatenate([tv.contact_x0 for tv in train.vehicles]))
         gaps = [float(np.diff(x).min())] if x.size > 1 else []
         got = _TRAIN_TERMS[key] = (gaps, contact_frequencies(sc, train))
+    _LAST_TERMS[:] = [sc.vehicles, sc.contact, got]
     return got
+
+
+_LAST_TERMS: list = [None, None, None]  # [vehicle entries, contact table, their _train_terms]
 
 
 def _round_down(x: float) -> float:

@@ -84,10 +84,9 @@ _FAST_BRIDGES: dict[str, Any] = {}  # bridge digest -> bridge model (interaction
 
 
 def _bridge_key(sc: Scenario) -> str:
-    import hashlib
-    import json
+    from railvbi.scenario.timestep import bridge_key
 
-    return hashlib.sha256(json.dumps(sc.bridge, sort_keys=True, default=str).encode()).hexdigest()
+    return bridge_key(sc.bridge)
 
 
 def fast_applicable(sc: Scenario) -> None:

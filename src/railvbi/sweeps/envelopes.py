@@ -85,6 +85,8 @@ def static_of(ctx: Context, train: str, sc: Scenario) -> list[float]:
     got = ctx.static.get(train)
     if got is not None:
         return got
+    if _LAST_STATIC[0] is ctx and _LAST_STATIC[1] == train:  # (the context's next analysis)
+        return _LAST_STATIC[2]
     import json
 
     raw = {k: v for k, v in ctx.raw.items() if k != "run"}  # (the speed and the step do not matter)
@@ -92,7 +94,11 @@ def static_of(ctx: Context, train: str, sc: Scenario) -> list[float]:
     got = _STATIC.get(key)
     if got is None:
         got = _STATIC[key] = static_envelope(sc)
+    _LAST_STATIC[:] = [ctx, train, got]
     return got
+
+
+_LAST_STATIC: list = [None, None, None]  # [context, train, its static companion] last given
 
 
 def static_envelope(sc: Scenario) -> list[float]:
