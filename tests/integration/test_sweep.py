@@ -69,8 +69,9 @@ def test_jobs_2_gives_the_same_table_as_jobs_1(scenario, reference, tmp_path):
 def test_the_cli_with_forked_workers_gives_the_same_table_and_report(scenario, reference, tmp_path):
     """`railvbi sweep --jobs 2` as a user runs it (a fresh process: its worker forked,
     railvbi.sweeps.threads.start_method): the same table as --jobs 1; the plots drawn by the
-    worker (sent back as PNG, decoded for the PDF) byte-identical to those one process draws; the
-    PDF holds the statement in the viewer's Courier (nothing embedded) and one image per plot."""
+    worker (sent back as PNG) byte-identical to those one process draws; the PDF holds the
+    statement in the viewer's Courier (nothing embedded) and one image per plot
+    (railvbi.sweeps.pdf)."""
     one, two = tmp_path / "j1", tmp_path / "j2"
     run_sweep(scenario, one, TRAINS, parse_speeds(SPEEDS))
     cmd = [sys.executable, "-m", "railvbi", "sweep", str(scenario), "--out", str(two)]
@@ -84,6 +85,19 @@ def test_the_cli_with_forked_workers_gives_the_same_table_and_report(scenario, r
     assert b"/BaseFont /Courier" in pdf and b"/FontFile" not in pdf
     assert pdf.count(b"/Subtype /Image") == 3
     assert len(pdf) > 0.5 * len((one / "report.pdf").read_bytes())
+
+
+def test_a_statement_outside_courier_falls_back_to_matplotlibs_pdf(scenario, tmp_path):
+    """A scenario named in Cyrillic: its name is on the statement page, which Courier's encoding
+    cannot show; report.pdf is then matplotlib's, with its font embedded, and still one image
+    per plot."""
+    path = tmp_path / "мост.toml"
+    path.write_text(scenario.read_text())
+    out = tmp_path / "out"
+    run_sweep(path, out, TRAINS[:1], parse_speeds("150,200"))
+    pdf = (out / "report.pdf").read_bytes()
+    assert pdf.startswith(b"%PDF") and b"DejaVuSansMono" in pdf and b"/Courier" not in pdf
+    assert pdf.count(b"/Subtype /Image") == 3
 
 
 def test_interrupted_then_resumed_gives_the_same_table(scenario, reference, tmp_path):

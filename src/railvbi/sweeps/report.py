@@ -7,8 +7,9 @@ dynamic enhancement uz_max / uz_stat; resonance speeds v = f1 lambda / i of each
 dotted vertical lines in its colour. For interaction models ``plots/vehicles.png``: peak car-body
 acceleration against the EN 1990 comfort levels and the wheel-force ratios. ``report.html``
 embeds the plots (base64 PNG), the verdict (:func:`verdict_lines`), the sweep definition, the
-warnings and the table (a unit on every column); ``report.pdf`` (matplotlib's PDF backend) holds
-the verdict and the plots (the pixels of the PNGs: each figure is drawn once).
+warnings and the table (a unit on every column); ``report.pdf`` holds the verdict and the plots
+(the PNGs' compressed pixels as they are: :mod:`railvbi.sweeps.pdf`; matplotlib's PDF backend
+where that cannot be used; each figure is drawn once).
 
 matplotlib's object API on the Agg canvas (no pyplot); imported by the sweep only at the end.
 """
@@ -170,17 +171,28 @@ def vehicles_figure(rows: list[dict], meta: dict) -> Figure | None:
     return fig
 
 
-def _png(fig: Figure) -> tuple[bytes, object]:
-    """The figure drawn once on its Agg canvas: (PNG bytes, the pixels for the PDF: RGB where
-    the figure is opaque, as these are, RGBA otherwise)."""
+def _png(fig: Figure) -> bytes:
+    """The figure drawn once on its Agg canvas, as PNG bytes: RGB where the figure is opaque, as
+    these are (report.pdf then takes the PNG's compressed pixels as they are:
+    :mod:`railvbi.sweeps.pdf`), RGBA otherwise; zlib level 1 (PNG_OPTIONS)."""
     import numpy as np
+    from PIL import Image, PngImagePlugin
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, pil_kwargs=dict(PNG_OPTIONS))
+    fig.canvas.draw()
     px = np.asarray(fig.canvas.buffer_rgba())
-    if (px[..., 3] == 255).all():  # (no alpha channel for the PDF to encode as a soft mask)
-        return buf.getvalue(), np.ascontiguousarray(px[..., :3])
-    return buf.getvalue(), px.copy()
+    if (px[..., 3] == 255).all():
+        px = np.ascontiguousarray(px[..., :3])
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Software", f"railvbi {_version()} with matplotlib {matplotlib.__version__}")
+    buf = io.BytesIO()
+    Image.fromarray(px).save(buf, format="png", pnginfo=info, **PNG_OPTIONS)
+    return buf.getvalue()
+
+
+def _version() -> str:
+    from railvbi._version import __version__
+
+    return __version__
 
 
 def _safe(label: str) -> str:
@@ -202,32 +214,21 @@ def drawn_figures(rows: list[dict], meta: dict) -> list[tuple[str, str | None]]:
     return [(n, w) for n, w in figure_names(meta) if w != "vehicles" or has_vehicles]
 
 
-def render(rows: list[dict], meta: dict, what: str | None) -> tuple[bytes, object] | None:
-    """One plot of :func:`figure_names` drawn: (PNG bytes, pixels), or None (no vehicles)."""
+def render(rows: list[dict], meta: dict, what: str | None) -> bytes | None:
+    """One plot of :func:`figure_names` drawn: its PNG bytes, or None (no vehicles)."""
     if what == "vehicles":
         fig = vehicles_figure(rows, meta)
         return None if fig is None else _png(fig)
     return _png(monitor_figure(rows, meta, what))
 
 
-def render_png(rows: list[dict], meta: dict, what: str | None) -> bytes | None:
-    """:func:`render` in a worker process: the PNG bytes only (the pixels of a plot are 3.6 MB
-    against its PNG's 0.5 MB: sent back through the pool's pipe while the parent was drawing,
-    they held the worker a third of a plot's time; :func:`_with_pixels` decodes them)."""
-    drawn = render(rows, meta, what)
-    return None if drawn is None else drawn[0]
-
-
-def _with_pixels(png: bytes | None) -> tuple[bytes, object] | None:
-    """(PNG bytes, its pixels as :func:`_png` gives them) from the PNG bytes."""
-    if png is None:
-        return None
+def _pixels(png: bytes):
+    """The pixels of a PNG (RGB or RGBA, as it holds them), for matplotlib's PDF."""
     import numpy as np
     from PIL import Image
 
     with Image.open(io.BytesIO(png)) as img:
-        px = np.asarray(img.convert("RGB" if img.mode == "RGB" else "RGBA"))
-    return png, np.ascontiguousarray(px)
+        return np.ascontiguousarray(np.asarray(img.convert("RGBA" if "A" in img.mode else "RGB")))
 
 
 def warm_up() -> None:
@@ -247,28 +248,39 @@ def warm_up() -> None:
 
 def write_report(out: Path, rows: list[dict], meta: dict, pool=None) -> list[Path]:
     """plots/*.png, report.html and report.pdf in ``out`` (each figure drawn once, saved as PNG
-    and into the PDF); returns the written paths. ``pool``: a multiprocessing pool whose workers
-    draw all plots but the first (which this process draws meanwhile): the same figures."""
+    and put as it is into the PDF); returns the written paths. ``pool``: a multiprocessing pool
+    whose workers draw all plots but the first (which this process draws meanwhile): the same
+    figures, sent back as PNG bytes."""
+    from railvbi.sweeps.pdf import PdfTextError, PngError, write_pdf
+
     out = Path(out)
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
     names = drawn_figures(rows, meta)
-    drawn: Iterator[tuple[bytes, object] | None]
+    drawn: Iterator[bytes | None]
     if pool is not None:  # (the first drawn here while the workers draw the others)
-        later = [pool.apply_async(render_png, (rows, meta, what)) for _, what in names[1:]]
+        later = [pool.apply_async(render, (rows, meta, what)) for _, what in names[1:]]
         first = render(rows, meta, names[0][1])
-        drawn = itertools.chain([first], (_with_pixels(r.get()) for r in later))
+        drawn = itertools.chain([first], (r.get() for r in later))
     else:
         drawn = (render(rows, meta, what) for _, what in names)
     kept: list[tuple[str, bytes]] = []
 
-    def pixels():  # (the PDF takes each figure's pixels as it comes)
-        for (name, _), d in zip(names, drawn, strict=True):
-            if d is not None:
-                kept.append((name, d[0]))
-                yield d[1]
+    def pngs():  # (the PDF takes each plot as it comes)
+        for (name, _), png in zip(names, drawn, strict=True):
+            if png is not None:
+                kept.append((name, png))
+                yield png
 
-    pdf = _pdf(rows, meta, pixels())
+    pages = statement_pages(rows, meta)
+    title = f"railvbi sweep {Path(meta['scenario']).name}"
+    each = pngs()
+    try:
+        pdf = write_pdf(title, pages, each, DPI, f"railvbi {_version()}")
+    except (PdfTextError, PngError):  # (matplotlib's PDF backend: embedded font, any PNG)
+        for _ in each:
+            pass
+        pdf = _matplotlib_pdf(meta, pages, (_pixels(png) for _, png in kept))
     written = [_atomic_bytes(plots / name, data) for name, data in kept]
     written.append(_atomic_bytes(out / "report.html", _html(rows, meta, kept).encode()))
     written.append(_atomic_bytes(out / "report.pdf", pdf))
@@ -347,11 +359,25 @@ def verdict_lines(rows: list[dict], meta: dict) -> list[str]:
     return lines
 
 
+LINES_PER_PAGE = 60
+
+
+def statement_pages(rows: list[dict], meta: dict) -> list[list[str]]:
+    """report.pdf's first pages: the title, then :func:`verdict_lines` wrapped at 110 characters,
+    LINES_PER_PAGE lines a page."""
+    import textwrap
+
+    lines: list[str] = [f"Dynamic analysis: {Path(meta['scenario']).name}", ""]
+    for text in verdict_lines(rows, meta):
+        lines += textwrap.wrap(text, 110, subsequent_indent="    ")
+    return [lines[i : i + LINES_PER_PAGE] for i in range(0, len(lines), LINES_PER_PAGE)]
+
+
 def _text_fonts(lines: list[str]) -> dict:
-    """The PDF's font for the statement pages: the PDF viewer's own Courier (one of the 14
+    """matplotlib's font for the statement pages: the PDF viewer's own Courier (one of the 14
     standard PDF fonts, nothing embedded) when every character is in its encoding (cp1252), else
-    DejaVu Sans Mono embedded (matplotlib subsets it: 0.36 s of a report's 1.2 s in the PDF, on a
-    loaded 2-core machine, against 0.04 s with Courier)."""
+    DejaVu Sans Mono embedded (matplotlib subsets it: 0.36 s against 0.04 s with Courier, on a
+    loaded 2-core machine)."""
     try:
         "".join(lines).encode("cp1252")
     except UnicodeEncodeError:
@@ -359,27 +385,23 @@ def _text_fonts(lines: list[str]) -> dict:
     return {"pdf.use14corefonts": True}
 
 
-def _pdf(rows: list[dict], meta: dict, pixels) -> bytes:
-    """report.pdf (matplotlib's PDF backend): a page of the statement (verdict_lines), then the
+def _matplotlib_pdf(meta: dict, pages: list[list[str]], pixels) -> bytes:
+    """report.pdf by matplotlib's PDF backend, where :func:`railvbi.sweeps.pdf.write_pdf` cannot
+    write it (text outside cp1252, a plot with transparency): the statement ``pages``, then the
     plots, each the figure's pixels as drawn for its PNG (``pixels``: RGB(A) arrays at DPI, an
-    iterable: taken one by one after the statement's pages are written), one page each (drawing
-    the plots again as vector graphics took longer than the analyses)."""
-    import textwrap
-
+    iterable taken one by one after the statement's pages), one page each (drawing the plots
+    again as vector graphics took longer than the analyses)."""
     from matplotlib.backends.backend_pdf import PdfPages
 
     buf = io.BytesIO()
     with PdfPages(buf, metadata={"Title": f"railvbi sweep {Path(meta['scenario']).name}"}) as pdf:
-        lines: list[str] = [f"Dynamic analysis: {Path(meta['scenario']).name}", ""]
-        for text in verdict_lines(rows, meta):
-            lines += textwrap.wrap(text, 110, subsequent_indent="    ")
-        with matplotlib.rc_context(_text_fonts(lines)):
-            for start in range(0, len(lines), 60):
+        with matplotlib.rc_context(_text_fonts([line for page in pages for line in page])):
+            for page in pages:
                 fig = Figure(figsize=(8.27, 11.69))
                 fig.text(
                     0.06,
                     0.96,
-                    "\n".join(lines[start : start + 60]),
+                    "\n".join(page),
                     va="top",
                     family="monospace",
                     fontsize=7,
