@@ -748,8 +748,8 @@ def _warm_report() -> None:
 def _run_pool(
     ctx: Context, todo, record, jobs: int, timeout: float, pool=None, warm_report: bool = False
 ) -> None:
-    """Analyses over ``jobs`` local processes: this one and ``jobs - 1`` spawned workers, each
-    result recorded as it arrives. Work goes out in chunks (fast-engine analyses take
+    """Analyses over ``jobs`` local processes: this one and ``jobs - 1`` workers (forked or spawned),
+    each result recorded as it arrives. Work goes out in chunks (fast-engine analyses take
     milliseconds: up to MAX_CHUNK of them travel together, one pickled context a chunk), a new
     chunk to a worker as it finishes one, and this process takes the next chunk itself between
     looking for results, so that the workers' start-up is not waited for and no process idles
