@@ -122,3 +122,22 @@ def test_what_cannot_go_in_as_it_is_is_refused(plots):
         png_image(bytes(good))
     with pytest.raises(PngError, match="not a PNG"):
         png_image(b"GIF89a")
+
+
+def test_a_plot_that_never_comes_is_a_named_error(monkeypatch):
+    """write_report waits for a plot drawn elsewhere at most PLOT_TIMEOUT, then names it."""
+    import multiprocessing
+
+    from railvbi.errors import RunError
+    from railvbi.sweeps import report
+
+    waited = []
+
+    class Never:
+        def get(self, timeout=None):
+            waited.append(timeout)
+            raise multiprocessing.TimeoutError
+
+    with pytest.raises(RunError, match=r"plots/monitor-5\.0\.png: not drawn within 600 s"):
+        report._plot_from(Never(), "monitor-5.0.png")
+    assert waited == [report.PLOT_TIMEOUT] == [600.0]

@@ -222,6 +222,21 @@ def render(rows: list[dict], meta: dict, what: str | None) -> bytes | None:
     return _png(monitor_figure(rows, meta, what))
 
 
+PLOT_TIMEOUT = 600.0  # [s] the longest wait for a plot drawn by another process (about a second)
+
+
+def _plot_from(result, name: str) -> bytes | None:
+    """A plot drawn by a pool's worker, waited for at most PLOT_TIMEOUT (RunError past it)."""
+    import multiprocessing
+
+    from railvbi.errors import RunError
+
+    try:
+        return result.get(PLOT_TIMEOUT)
+    except multiprocessing.TimeoutError:
+        raise RunError(f"plots/{name}: not drawn within {PLOT_TIMEOUT:g} s") from None
+
+
 def _pixels(png: bytes):
     """The pixels of a PNG (RGB or RGBA, as it holds them), for matplotlib's PDF."""
     import numpy as np
@@ -261,7 +276,8 @@ def write_report(out: Path, rows: list[dict], meta: dict, pool=None) -> list[Pat
     if pool is not None:  # (the first drawn here while the workers draw the others)
         later = [pool.apply_async(render, (rows, meta, what)) for _, what in names[1:]]
         first = render(rows, meta, names[0][1])
-        drawn = itertools.chain([first], (r.get() for r in later))
+        rest = (_plot_from(r, name) for r, (name, _) in zip(later, names[1:], strict=True))
+        drawn = itertools.chain([first], rest)
     else:
         drawn = (render(rows, meta, what) for _, what in names)
     kept: list[tuple[str, bytes]] = []
