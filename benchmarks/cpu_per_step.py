@@ -350,20 +350,21 @@ class Sampler:
         return {k: dict(v) for k, v in out.items()}
 
 
-def measure_zenoh(python: str, scenario: Path, workdir: Path) -> dict:
-    """One zenoh run with the hook: {"totals": role -> figures over the time loop, ...}."""
-    run_id = f"cpu-{uuid.uuid4().hex[:8]}"
-    out = workdir / run_id
-    hook_dir = workdir / "hook"
+def _hooked_run(
+    python: str, scenario: Path, workdir: Path, run_id: str, hook, variable: str, value: Path
+) -> None:
+    """`railvbi run SCENARIO --transport zenoh` into workdir/run_id with ``hook`` (folder name,
+    sitecustomize.py text) first on every process's PYTHONPATH and ``variable`` = ``value`` in
+    the environment (where the hook writes); RuntimeError with the log's end if it fails."""
+    hook_dir = workdir / hook[0]
     hook_dir.mkdir(exist_ok=True)
-    (hook_dir / "sitecustomize.py").write_text(HOOK)
-    snapshots = workdir / f"{run_id}.jsonl"
+    (hook_dir / "sitecustomize.py").write_text(hook[1])
     cmd = [python, "-m", "railvbi.cli", "run", str(scenario), "--transport", "zenoh"]
-    cmd += ["--out", str(out), "--run-id", run_id]
+    cmd += ["--out", str(workdir / run_id), "--run-id", run_id]
     env = dict(os.environ)
     env.pop("ZENOH_RUNTIME", None)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(hook_dir), env.get("PYTHONPATH")]))
-    env["RAILVBI_CPU_SNAPSHOTS"] = str(snapshots)
+    env[variable] = str(value)
     log_path = workdir / f"{run_id}.log"
     with log_path.open("w") as log:
         code = subprocess.run(
@@ -371,6 +372,14 @@ def measure_zenoh(python: str, scenario: Path, workdir: Path) -> dict:
         ).returncode
     if code != 0:
         raise RuntimeError(f"zenoh run failed ({code}): {log_path.read_text()[-2000:]}")
+
+
+def measure_zenoh(python: str, scenario: Path, workdir: Path) -> dict:
+    """One zenoh run with the hook: {"totals": role -> figures over the time loop, ...}."""
+    run_id = f"cpu-{uuid.uuid4().hex[:8]}"
+    out = workdir / run_id
+    snapshots = workdir / f"{run_id}.jsonl"
+    _hooked_run(python, scenario, workdir, run_id, ("hook", HOOK), "RAILVBI_CPU_SNAPSHOTS", snapshots)
     snaps = {}
     for line in snapshots.read_text().splitlines():
         snap = json.loads(line)
@@ -427,23 +436,9 @@ def measure_breakdown(python: str, scenario: Path, workdir: Path) -> dict:
     (vehicle: the mean of the vehicle processes), with "step loop" the main thread's CPU per
     step over the step loop and "other" what the named calls leave of it."""
     run_id = f"cpu-{uuid.uuid4().hex[:8]}"
-    hook_dir = workdir / "breakdown-hook"
-    hook_dir.mkdir(exist_ok=True)
-    (hook_dir / "sitecustomize.py").write_text(BREAKDOWN_HOOK)
     prefix = workdir / f"{run_id}-breakdown"
-    cmd = [python, "-m", "railvbi.cli", "run", str(scenario), "--transport", "zenoh"]
-    cmd += ["--out", str(workdir / run_id), "--run-id", run_id]
-    env = dict(os.environ)
-    env.pop("ZENOH_RUNTIME", None)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(hook_dir), env.get("PYTHONPATH")]))
-    env["RAILVBI_CPU_BREAKDOWN"] = str(prefix)
-    log_path = workdir / f"{run_id}.log"
-    with log_path.open("w") as log:
-        code = subprocess.run(
-            cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env, timeout=600
-        ).returncode
-    if code != 0:
-        raise RuntimeError(f"zenoh run failed ({code}): {log_path.read_text()[-2000:]}")
+    hook = ("breakdown-hook", BREAKDOWN_HOOK)
+    _hooked_run(python, scenario, workdir, run_id, hook, "RAILVBI_CPU_BREAKDOWN", prefix)
     per_role: dict = defaultdict(list)
     for path in workdir.glob(f"{prefix.name}.*.json"):
         got = json.loads(path.read_text())
