@@ -207,6 +207,14 @@ def test_monitor_groups_take_their_csr_rows_where_the_dense_blocks_are_inexact(m
     data = np.full((n + 1, len(history_columns(train, sc.monitors, sc.monitor_components))), np.nan)
     rec = HistoryRecorder(sim, data)
     assert rec.monitor_block.blocked
+    assert_rows_are_history_rows(sim, rec, data, n)
+    monkeypatch.setattr(solver, "dense_product_is_exact", lambda D, steps=64: False)
+    assert modal_sim()[3].bridge.monitor_groups is None
+
+
+def assert_rows_are_history_rows(sim, rec, data, n: int) -> None:
+    """Step ``sim`` through ``n`` steps recording each: ``data`` (flushed) holds history_row's
+    rows byte for byte, and the bridge moved."""
     rows = []
     for step in range(n + 1):
         if step:
@@ -216,8 +224,6 @@ def test_monitor_groups_take_their_csr_rows_where_the_dense_blocks_are_inexact(m
     rec.flush()
     assert np.abs(data[:, 1]).max() > 0.0
     assert np.array(rows).tobytes() == data.tobytes()
-    monkeypatch.setattr(solver, "dense_product_is_exact", lambda D, steps=64: False)
-    assert modal_sim()[3].bridge.monitor_groups is None
 
 
 def test_modal_monitors_with_deck_points_equal_a_bridge_of_the_monitors_alone_bitwise():
@@ -260,15 +266,7 @@ def test_dense_monitor_fallback_asks_each_step(monkeypatch):
     data = np.full((n + 1, len(history_columns(train, sc.monitors, sc.monitor_components))), np.nan)
     rec = HistoryRecorder(sim, data)
     assert not rec.monitor_block.blocked
-    rows = []
-    for step in range(n + 1):
-        if step:
-            sim.step_llm(step)
-        rec.record(step)
-        rows.append(history_row(sim, step))
-    rec.flush()
-    assert np.abs(data[:, 1]).max() > 0.0
-    assert np.array(rows).tobytes() == data.tobytes()
+    assert_rows_are_history_rows(sim, rec, data, n)
 
 
 def test_dense_monitor_matrix_only_for_rows_dense_over_the_dofs():
