@@ -114,15 +114,7 @@ def test_history_recorder_monitor_blocks_equal_bridge_monitors_bitwise(name):
         assert block.dense is not None and block.matrix is None
     else:
         assert block.matrix is not None and block.dense is None
-    rows = []
-    for step in range(n + 1):
-        if step:
-            sim.step_llm(step)
-        rec.record(step)
-        rows.append(history_row(sim, step))
-    rec.flush()
-    assert np.abs(data[:, 1]).max() > 0.0  # the deck moves
-    assert np.array(rows).tobytes() == data.tobytes()
+    assert_rows_are_history_rows(sim, rec, data, n)
 
 
 @pytest.mark.parametrize("name", sorted(BRIDGES))
